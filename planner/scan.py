@@ -51,7 +51,10 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
 
     Each cell takes the highest point that falls inside it (conservative: what the gripper
     must clear); points on the walls' inner faces and outside the container are dropped.
-    Cells no point reached take the highest value of their observed neighbours (or 0).
+    A cell no point reached takes the highest point of its column hidden behind something
+    the camera saw (:func:`visibility_bound`): below the occluding rays anything may be there,
+    above them the camera saw free space. Where the column meets invalid pixels there is no
+    evidence either way, and the cell also takes the highest of its observed neighbours.
 
     Args:
         depth: ``[H, W]`` depth along the optical axis in [m].
@@ -88,9 +91,67 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
     heights = np.full(container.grid_shape, -np.inf)
     np.maximum.at(heights, (ix, iy), z[inside])
     observed = np.isfinite(heights)
-    heights = _fill_unobserved(heights, observed)
+    if not observed.all():
+        bound, unknown = visibility_bound(depth, intrinsics, T_container_camera, container,
+                                          ~observed)
+        neighbours = _fill_unobserved(heights, observed)
+        heights = np.where(observed, heights, np.where(unknown, np.maximum(bound, neighbours),
+                                                       bound))
     heightmap = np.clip(heights, 0.0, container.height).astype(np.float32)
     return ScanResult(heightmap=heightmap, observed=observed, valid_fraction=fraction)
+
+
+_COLUMN_SAMPLES = np.array([[0.5, 0.5], [0.1, 0.1], [0.1, 0.9], [0.9, 0.1], [0.9, 0.9]])
+"""Where in a cell (fractions of the cell) its column is probed for free space."""
+
+
+def visibility_bound(depth: np.ndarray, intrinsics: np.ndarray, T_container_camera: np.ndarray,
+                     container: ContainerSpec, cells: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Highest height in each selected cell hidden behind a surface the camera saw.
+
+    Points of the cell's column (five vertical lines, one per z cell) are projected into the
+    image. A point is hidden when the camera saw a surface more than one z cell in front of
+    it along its pixel's ray, unknown on an invalid pixel or outside the image, else free.
+    The bound is the top of the highest z cell with a hidden point: 2.5-D space carving.
+
+    Args:
+        depth: ``[H, W]`` depth along the optical axis in [m].
+        intrinsics: 3x3 pinhole matrix in [px].
+        T_container_camera: 4x4 pose of the camera in the container frame.
+        container: the container.
+        cells: ``bool[nx, ny]`` the cells to bound.
+
+    Returns:
+        ``float64[nx, ny]`` the bound in [m] on the selected cells (0 elsewhere) and
+        ``bool[nx, ny]`` the selected cells whose column has unknown points.
+    """
+    bound = np.zeros(container.grid_shape)
+    unknown = np.zeros(container.grid_shape, dtype=bool)
+    ix, iy = np.nonzero(cells)
+    if ix.size == 0:
+        return bound, unknown
+    h, w = depth.shape
+    xy = (np.stack([ix, iy], axis=1)[:, None, :] + _COLUMN_SAMPLES[None]) * container.cell_xy
+    z = (np.arange(container.nz) + 0.5) * container.cell_z
+    points = np.concatenate([np.broadcast_to(xy[:, :, None, :], (*xy.shape[:2], z.size, 2)),
+                             np.broadcast_to(z[None, None, :, None], (*xy.shape[:2], z.size, 1))],
+                            axis=-1)  # [cells, samples, nz, 3] in the container frame
+    rotation, origin = T_container_camera[:3, :3], T_container_camera[:3, 3]
+    camera = (points - origin) @ rotation  # container -> camera frame
+    distance = -camera[..., 2]  # along the optical axis
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.floor(camera[..., 0] / distance * intrinsics[0, 0] + intrinsics[0, 2])
+        v = np.floor(intrinsics[1, 2] - camera[..., 1] / distance * intrinsics[1, 1])
+    in_image = (distance > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    seen = np.full(distance.shape, np.nan)
+    seen[in_image] = depth[v[in_image].astype(np.int64), u[in_image].astype(np.int64)]
+    valid = np.isfinite(seen) & (seen > 0)
+    hidden = (valid & (seen < distance - container.cell_z)).any(axis=1)  # [cells, nz]
+    top = np.where(hidden.any(axis=1), container.nz - np.argmax(hidden[:, ::-1], axis=1), 0)
+    bound[ix, iy] = top * container.cell_z
+    unknown[ix, iy] = (~valid).any(axis=(1, 2))
+    return bound, unknown
 
 
 def _fill_unobserved(heights: np.ndarray, observed: np.ndarray) -> np.ndarray:

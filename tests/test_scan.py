@@ -97,3 +97,29 @@ def test_rendered_scan_matches_the_analytic_heightmap() -> None:
     # Cells the camera cannot see are filled conservatively: never lower than the truth.
     hidden = ~result.observed
     assert (result.heightmap[hidden] >= _analytic(CONTAINER)[hidden] - 1e-6).all()
+
+
+def test_occlusion_shadow_is_bounded_by_the_occluding_rays() -> None:
+    """Floor hidden behind a tall tower gets the height of the rays over it, not the tower's."""
+    cell = build_cell(CONTAINER)
+    origin = cell.T_world_container[:3, 3]
+    x0, y0, x1, y1, top = 0.235, 0.135, 0.275, 0.175, 0.26
+    cell.spec.worldbody.add_geom(
+        name="tower", type=mujoco.mjtGeom.mjGEOM_BOX, size=[(x1 - x0) / 2, (y1 - y0) / 2, top / 2],
+        pos=[origin[0] + (x0 + x1) / 2, origin[1] + (y0 + y1) / 2, origin[2] + top / 2])
+    model = cell.spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    data.qpos[0] = np.pi / 2  # arm out of view
+    mujoco.mj_forward(model, data)
+    with ScanCamera(cell, model) as camera:
+        result = camera.scan(data)
+    shadow = ~result.observed
+    shadow[:, :13] = shadow[:, 18:] = False  # the strip behind the tower (camera at x < tower)
+    rows = np.flatnonzero(shadow.any(axis=1))
+    assert rows.size >= 3, "the tower should hide a strip of floor cells"
+    heights = result.heightmap[rows][:, 13:18]
+    assert (heights >= 0.0).all() and heights.max() < top - 0.01
+    # The rays descend away from the tower: each hidden row lower than the one before.
+    assert (np.diff(heights.max(axis=1)) < 0).all(), f"shadow heights {heights}"
+    assert heights[-1].max() < 0.5 * top

@@ -19,7 +19,7 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.episode import ExecutionOutcome
 from planner.errors import PlannerError
-from planner.meshgen import TriangleMesh
+from planner.meshgen import TriangleMesh, rotation_z
 from planner.packer import Proposal
 from planner.placement import Placement
 from planner.shapes import ObjectShape
@@ -27,6 +27,7 @@ from twin.bodies import add_object_body, apply_physics_options
 from twin.camera import ScanCamera
 from twin.cell import Cell, CellLayout, build_cell
 from twin.settle import check_warnings
+from twin.symmetry import ball_centre
 
 PARKING_Z = -20.0  # [m] height of the parking spots
 PARKING_PITCH = 0.6  # [m] spacing of parking spots
@@ -70,9 +71,11 @@ class Realisation:
     """How a placement came out: predicted vs settled pose.
 
     Attributes:
-        position_drift: distance between planned and settled object origin in [m].
-        tilt: angle between the object's z axis and the container's z in [rad].
-        yaw_error: settled yaw minus planned yaw, wrapped to [-pi, pi] in [rad].
+        position_drift: distance between planned and settled object origin in [m] (of the
+            centre for a ball, see :mod:`twin.symmetry`).
+        tilt: angle between the object's z axis and the container's z in [rad] (0 for a ball:
+            every rotation of a ball fills the same space).
+        yaw_error: settled yaw minus planned yaw, wrapped to [-pi, pi] in [rad] (0 for a ball).
         in_container: the object rests inside the container walls and below the rim.
         settle_time: simulated time until rest in [s].
         stable: the simulation stayed finite and slow.
@@ -162,6 +165,7 @@ class PhysicsExecutor:
         self._used: set[int] = set()
         self._placed: list[int] = []
         self._moving: int | None = None
+        self._ball_centres = [ball_centre(obj.visual) for obj in self.objects]
         self._collision = {i: [g for g in range(self.model.ngeom)
                                if self.model.geom_bodyid[g] == self.model.body(b).id
                                and self.model.geom_contype[g]]
@@ -293,15 +297,21 @@ class PhysicsExecutor:
     def _realisation(self, index: int, planned_world: np.ndarray, planned_yaw: float,
                      settle_time: float, stable: bool) -> Realisation:
         body = self.data.body(self.bodies[index])
-        z_axis = body.xmat.reshape(3, 3)[:, 2]
+        rotation = body.xmat.reshape(3, 3)
         T = self.cell.T_world_container
         local = np.linalg.inv(T) @ np.append(body.xpos, 1.0)
         c = self.cell.container
         inside = bool(0.0 <= local[0] <= c.width and 0.0 <= local[1] <= c.depth
                       and -0.01 <= local[2] <= c.height)
-        yaw_error = (_yaw(body.xquat) - planned_yaw + math.pi) % (2 * math.pi) - math.pi
-        return Realisation(
-            position_drift=float(np.linalg.norm(body.xpos - planned_world)),
-            tilt=float(math.acos(np.clip(z_axis[2], -1.0, 1.0))),
-            yaw_error=float(yaw_error), in_container=inside and stable,
-            settle_time=float(settle_time), stable=stable)
+        centre = self._ball_centres[index]
+        if centre is not None:  # a ball: only where its centre went matters (twin.symmetry)
+            planned_centre = planned_world + T[:3, :3] @ rotation_z(planned_yaw) @ centre
+            drift = float(np.linalg.norm(body.xpos + rotation @ centre - planned_centre))
+            tilt = yaw_error = 0.0
+        else:
+            drift = float(np.linalg.norm(body.xpos - planned_world))
+            tilt = float(math.acos(np.clip(rotation[2, 2], -1.0, 1.0)))
+            yaw_error = (_yaw(body.xquat) - planned_yaw + math.pi) % (2 * math.pi) - math.pi
+        return Realisation(position_drift=drift, tilt=tilt, yaw_error=float(yaw_error),
+                           in_container=inside and stable, settle_time=float(settle_time),
+                           stable=stable)
