@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from test_physics import assert_realised, convex_objects
 
@@ -26,3 +28,22 @@ def test_robot_episode_places_every_object_within_a_centimetre() -> None:
         assert step.outcome.info["arm_wall_contacts"] == 0, step.outcome.info
     assert len(times) == len(frames) > 30 * 5  # seconds of arm motion at 30 Hz
     assert np.all(np.diff(times) > 0)
+
+
+def test_a_load_beyond_the_cups_holding_force_loses_the_vacuum_and_the_episode_goes_on(
+) -> None:
+    container = ContainerSpec()
+    heavy, normal = convex_objects()[2], convex_objects()[3]
+    heavy = replace(heavy, mass=8.0)  # 78 N on a 40 N cup
+    objects = [heavy, normal]
+    shapes = [shape_from_mesh(o.visual, o.name, container) for o in objects]
+    executor = RobotExecutor(objects, container)
+    try:
+        result = run_episode(shapes, container, PackerConfig(method="sdf"), executor=executor)
+    finally:
+        executor.close()
+    lost, placed = (s for s in result.steps if s.outcome is not None)
+    assert not lost.success
+    assert "vacuum lost" in lost.outcome.info["error"], lost.outcome.info
+    assert placed.success and placed.outcome.info["max_cup_load"] < 40.0
+    assert placed.outcome.info["position_drift"] < 0.01

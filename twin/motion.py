@@ -15,6 +15,8 @@ import numpy as np
 
 from twin.ik import ArmIK, tool_target
 
+_YAW_STEP = np.radians(5.0)  # [rad] largest turn between waypoints of a straight move
+
 
 @dataclass(frozen=True)
 class MotionParams:
@@ -91,18 +93,22 @@ class ArmController:
             self._step(self.target)
 
     def move_joints(self, path: Sequence[np.ndarray]) -> MoveReport:
-        """Tracks joint waypoints with a smooth, speed-limited time law."""
+        """Tracks joint waypoints with one smooth, speed-limited time law over the whole path:
+        zero speed at its two ends, none in between (so a straight move does not stop at
+        every waypoint, which would shake a held object)."""
         dt = self.model.opt.timestep
         start_time = self.data.time
-        previous = self.target
-        for waypoint in path:
-            waypoint = np.asarray(waypoint, dtype=float)
-            span = float(np.max(np.abs(waypoint - previous)))
-            steps = max(1, int(np.ceil(1.5 * span / self.params.max_joint_speed / dt)))
-            for k in range(1, steps + 1):
-                s = 0.5 - 0.5 * np.cos(np.pi * k / steps)  # zero speed at both ends
-                self._step(previous + s * (waypoint - previous))
-            previous = waypoint
+        points = np.array([self.target, *[np.asarray(w, dtype=float) for w in path]])
+        spans = np.max(np.abs(np.diff(points, axis=0)), axis=1)  # [segments]
+        reach = np.concatenate([[0.0], np.cumsum(spans)])
+        total = float(reach[-1])
+        steps = max(1, int(np.ceil(1.5 * total / self.params.max_joint_speed / dt)))
+        for k in range(1, steps + 1):
+            s = (0.5 - 0.5 * np.cos(np.pi * k / steps)) * total  # cosine law on path length
+            i = min(int(np.searchsorted(reach, s, side="right")) - 1, len(spans) - 1)
+            frac = (s - reach[i]) / spans[i] if spans[i] > 0 else 1.0
+            self._step(points[i] + min(frac, 1.0) * (points[i + 1] - points[i]))
+        previous = points[-1]
         self.target = previous
         waited = 0.0
         while waited < self.params.max_settle_time and \
@@ -117,15 +123,23 @@ class ArmController:
         """Joint-space move to a tool pose (IK once; may raise UnreachableError)."""
         return self.move_joints([self.ik.solve(tool_target(position, yaw), self.target)])
 
-    def move_straight(self, position: Sequence[float], yaw: float) -> MoveReport:
-        """Straight-line tool move to ``position`` at ``yaw`` (IK every ``cartesian_step``)."""
+    def move_straight(self, position: Sequence[float], yaw: float,
+                      start_yaw: float | None = None) -> MoveReport:
+        """Straight-line tool move to ``position`` (IK every ``cartesian_step``), turning
+        evenly from ``start_yaw`` (default: already at ``yaw``) to ``yaw`` on the way."""
         self.ik.configuration.update(self.target)
         start = self.ik.configuration.get_transform_frame_to_world(self.ik.tool_site, "site")
         start_pos = np.asarray(start.translation())
         goal = np.asarray(position, dtype=float)
-        count = max(1, int(np.ceil(np.linalg.norm(goal - start_pos) / self.params.cartesian_step)))
+        first_yaw = yaw if start_yaw is None else start_yaw
+        turn = (yaw - first_yaw + np.pi) % (2 * np.pi) - np.pi
+        steps = max(np.linalg.norm(goal - start_pos) / self.params.cartesian_step,
+                    abs(turn) / _YAW_STEP)
+        count = max(1, int(np.ceil(steps)))
         path, q = [], self.target
         for k in range(1, count + 1):
-            q = self.ik.solve(tool_target(start_pos + (goal - start_pos) * k / count, yaw), q)
+            target = tool_target(start_pos + (goal - start_pos) * k / count,
+                                 first_yaw + turn * k / count)
+            q = self.ik.solve(target, q)
             path.append(q)
         return self.move_joints(path)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -26,6 +26,7 @@ from planner.shapes import ObjectShape
 from twin.bodies import add_object_body, apply_physics_options
 from twin.camera import ScanCamera
 from twin.cell import Cell, CellLayout, build_cell
+from twin.rehearsal import RehearsalParams, candidate_pool, choose_candidate
 from twin.settle import check_warnings
 from twin.symmetry import ball_centre
 
@@ -128,7 +129,7 @@ class PhysicsExecutor:
 
     def __init__(self, objects: Sequence[ObjectModel], container: ContainerSpec | None = None,
                  layout: CellLayout | None = None, params: SettleParams | None = None,
-                 record_rate: float = 30.0) -> None:
+                 record_rate: float = 30.0, rehearsal: RehearsalParams | None = None) -> None:
         """Builds the cell with one free body per sequence object.
 
         Args:
@@ -138,8 +139,10 @@ class PhysicsExecutor:
             layout: cell layout.
             params: settling criteria.
             record_rate: trajectory frames per simulated second [Hz].
+            rehearsal: how placements are rehearsed before execution (default: on).
         """
         self.params = params or SettleParams()
+        self.rehearsal_params = rehearsal or RehearsalParams()
         self.record_rate = record_rate
         self._frames: list[np.ndarray] = []
         self._frame_times: list[float] = []
@@ -225,9 +228,31 @@ class PhysicsExecutor:
 
     def execute(self, shape: ObjectShape, placement: Placement,
                 proposal: Proposal) -> ExecutionOutcome:
-        """Spawns the next arrival of ``shape`` at the planned pose and lets it settle."""
+        """Spawns the next arrival of ``shape`` at the planned pose (or, with rehearsal, at
+        the best-ranked candidate of the same object that rehearses well) and lets it settle."""
         index = self._arrival(shape.name)
+        candidates = candidate_pool(shape, self.cell.container, placement, proposal)
+        chosen, rehearsal = self._rehearsed(index, candidates)
         saved = (self.data.qpos.copy(), self.data.qvel.copy(), self.data.time)
+        planned_world = self._spawn(index, chosen)
+        settle_time, stable = self._settle()
+        if not stable:  # restore the last good state, count a failure
+            self.data.qpos[:], self.data.qvel[:], self.data.time = saved
+            self._park(index)
+            mujoco.mj_forward(self.model, self.data)
+        realisation = self._realisation(index, planned_world, chosen.yaw, settle_time, stable)
+        success = stable and realisation.in_container
+        if success:
+            self._placed.append(index)
+        scan = self.camera.scan(self.data).heightmap
+        return ExecutionOutcome(heightmap=scan, success=success,
+                                info={"body": self.bodies[index], **realisation.to_dict(),
+                                      "candidate_rank": candidates.index(chosen), **rehearsal,
+                                      "timings": self.stopwatch.take()})
+
+    def _spawn(self, index: int, placement: Placement) -> np.ndarray:
+        """Puts the object at ``placement`` just above its rest height; returns the planned
+        world position of its origin."""
         T = self.cell.T_world_container
         planned_world = T[:3, :3] @ np.asarray(placement.position) + T[:3, 3]
         qadr, vadr = self._qadr(index), self._vadr(index)
@@ -237,19 +262,37 @@ class PhysicsExecutor:
         self.data.qvel[vadr:vadr + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._moving = index
-        settle_time, stable = self._settle()
-        if not stable:  # restore the last good state, count a failure
-            self.data.qpos[:], self.data.qvel[:], self.data.time = saved
-            self._park(index)
+        return planned_world
+
+    def rehearse(self, index: int, placement: Placement) -> Realisation:
+        """Drops object ``index`` at ``placement`` in the current scene, settles it for at most
+        the rehearsal time cap, measures the outcome and restores the scene exactly."""
+        state_kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, state_kind))
+        mujoco.mj_getState(self.model, self.data, state, state_kind)
+        was_active = bool(self.model.geom_contype[self._collision[index]].any())
+        moving, frames = self._moving, len(self._frames)
+        try:
+            planned_world = self._spawn(index, placement)
+            settle_time, stable = self._settle(record=False,
+                                               max_time=self.rehearsal_params.max_time)
+            return self._realisation(index, planned_world, placement.yaw, settle_time, stable)
+        finally:
+            self._activate(index, was_active)
+            mujoco.mj_setState(self.model, self.data, state, state_kind)
             mujoco.mj_forward(self.model, self.data)
-        realisation = self._realisation(index, planned_world, placement.yaw, settle_time, stable)
-        success = stable and realisation.in_container
-        if success:
-            self._placed.append(index)
-        scan = self.camera.scan(self.data).heightmap
-        return ExecutionOutcome(heightmap=scan, success=success,
-                                info={"body": self.bodies[index], **realisation.to_dict(),
-                                      "timings": self.stopwatch.take()})
+            self._moving = moving
+            del self._frames[frames:], self._frame_times[frames:]
+
+    def _rehearsed(self, index: int, candidates: list[Placement],
+                   reachable: Callable[[Placement], bool] | None = None
+                   ) -> tuple[Placement, dict]:
+        """The candidate to execute and what rehearsing it found (see :mod:`twin.rehearsal`)."""
+        if not self.rehearsal_params.enabled:
+            return candidates[0], {}
+        timed = self.stopwatch.wrap("rehearse", self.rehearse)
+        return choose_candidate(candidates, lambda c: timed(index, c), self.rehearsal_params,
+                                self.cell.container.cell_xy, reachable)
 
     def _arrival(self, name: str) -> int:
         """The first unused body of an object called ``name`` (buffers reorder arrivals)."""
@@ -264,14 +307,17 @@ class PhysicsExecutor:
         self.data.qpos[qadr:qadr + 3] = [index * PARKING_PITCH, -5.0, PARKING_Z + 1.0]
         self._activate(index, False)
 
-    def _settle(self) -> tuple[float, bool]:
+    def _settle(self, record: bool = True, max_time: float | None = None) -> tuple[float, bool]:
+        """Steps until every object in the container rests; returns (time, stayed stable)."""
         p, dt = self.params, self.model.opt.timestep
+        max_time = p.max_time if max_time is None else max_time
         for i in range(len(self.data.warning)):  # count only this placement's warnings
             self.data.warning[i].number = 0
         rest, elapsed = 0.0, 0.0
-        while elapsed < p.max_time:
+        while elapsed < max_time:
             mujoco.mj_step(self.model, self.data)
-            self._record()
+            if record:
+                self._record()
             elapsed += dt
             speeds = self._speeds()
             if not np.isfinite(self.data.qpos).all() or speeds[0] > p.max_speed \
@@ -294,15 +340,19 @@ class PhysicsExecutor:
             ang = max(ang, float(np.linalg.norm(v[3:])))
         return lin, ang
 
+    def _inside(self, index: int) -> bool:
+        """Whether the object's origin lies inside the container walls and below the rim."""
+        T, c = self.cell.T_world_container, self.cell.container
+        local = np.linalg.inv(T) @ np.append(self.data.body(self.bodies[index]).xpos, 1.0)
+        return bool(0.0 <= local[0] <= c.width and 0.0 <= local[1] <= c.depth
+                    and -0.01 <= local[2] <= c.height)
+
     def _realisation(self, index: int, planned_world: np.ndarray, planned_yaw: float,
                      settle_time: float, stable: bool) -> Realisation:
         body = self.data.body(self.bodies[index])
         rotation = body.xmat.reshape(3, 3)
         T = self.cell.T_world_container
-        local = np.linalg.inv(T) @ np.append(body.xpos, 1.0)
-        c = self.cell.container
-        inside = bool(0.0 <= local[0] <= c.width and 0.0 <= local[1] <= c.depth
-                      and -0.01 <= local[2] <= c.height)
+        inside = self._inside(index)
         centre = self._ball_centres[index]
         if centre is not None:  # a ball: only where its centre went matters (twin.symmetry)
             planned_centre = planned_world + T[:3, :3] @ rotation_z(planned_yaw) @ centre

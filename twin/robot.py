@@ -21,6 +21,7 @@ import numpy as np
 
 from planner.container import ContainerSpec
 from planner.episode import ExecutionOutcome
+from planner.meshgen import rotation_z
 from planner.packer import Proposal
 from planner.placement import Placement
 from planner.shapes import ObjectShape
@@ -28,6 +29,7 @@ from twin.cell import ARM_JOINTS, HOME_QPOS, Cell, CellLayout, wrist_collision_g
 from twin.ik import ArmIK, UnreachableError, tool_target
 from twin.motion import ArmController
 from twin.physics import ObjectModel, PhysicsExecutor, SettleParams
+from twin.rehearsal import RehearsalParams, candidate_pool
 from twin.suction import Suction, SuctionError, add_suction_welds
 
 TOOL_BODY = "panda/tool/suction_tool"
@@ -60,13 +62,16 @@ class RobotExecutor(PhysicsExecutor):
 
     def __init__(self, objects: Sequence[ObjectModel], container: ContainerSpec | None = None,
                  layout: CellLayout | None = None, settle: SettleParams | None = None,
-                 params: RobotParams | None = None) -> None:
+                 params: RobotParams | None = None,
+                 rehearsal: RehearsalParams | None = None) -> None:
         """Builds the cell, the arm-only IK model, suction welds and the controller."""
         self.robot = params or RobotParams()
         self._arm_wall_contacts = 0
+        self._max_load = 0.0
+        self._carrying = False  # vacuum checked from the lift to the start of the descent
         self._wall_ids: set[int] = set()
         self._arm_ids: set[int] = set()
-        super().__init__(objects, container, layout, settle, self.robot.record_rate)
+        super().__init__(objects, container, layout, settle, self.robot.record_rate, rehearsal)
         self._wall_ids = {self.model.geom(n).id for n in Cell.WALL_GEOMS}
         self._arm_ids = set(wrist_collision_geoms(self.model)) | {
             g for g in range(self.model.ngeom)
@@ -85,6 +90,9 @@ class RobotExecutor(PhysicsExecutor):
         add_suction_welds(cell.spec, TOOL_BODY, self.bodies)
 
     def _record(self) -> None:
+        if self._carrying and self.suction.held is not None:
+            self.suction.check_vacuum(self.data)
+            self._max_load = max(self._max_load, self.suction.seal_load(self.data))
         for c in self.data.contact[:self.data.ncon]:
             pair = {int(c.geom1), int(c.geom2)}
             if pair & self._wall_ids and pair & self._arm_ids:
@@ -121,33 +129,37 @@ class RobotExecutor(PhysicsExecutor):
         index = self._arrival(shape.name)
         body = self.bodies[index]
         self._stage(index)
-        candidates = [placement] + [c for c in proposal.candidates
-                                    if c.buffer_index == placement.buffer_index and c != placement]
-        info: dict = {"body": body, "unreachable": 0}
-        self._arm_wall_contacts = 0
+        ranked = candidate_pool(shape, self.cell.container, placement, proposal)
+        chosen, rehearsal = self._rehearsed(index, ranked, lambda c: self._reachable(index, c))
+        candidates = [chosen] + [c for c in ranked if c != chosen]
+        info: dict = {"body": body, "unreachable": 0, **rehearsal}
+        self._arm_wall_contacts, self._max_load = 0, 0.0
         try:
             self._pick(index)
         except (UnreachableError, SuctionError) as exc:
-            return self._fail(index, info, f"pick failed: {exc}")
-        for rank, candidate in enumerate(candidates):
+            return self._fail(index, info, f"pick failed: {exc}",
+                              dropped=self.suction.lost is not None)
+        for candidate in candidates:
             try:
                 self._place(index, candidate)
             except UnreachableError:
                 info["unreachable"] += 1
                 continue
-            info["candidate_rank"] = rank
+            except SuctionError as exc:
+                return self._fail(index, info, f"dropped in transit: {exc}", dropped=True)
+            info["candidate_rank"] = ranked.index(candidate)
             break
         else:
             return self._fail(index, info, "no candidate reachable")
+        info["max_cup_load"] = self._max_load
         self.suction.release(self.data)
         self.arm.hold(0.1)
         self._retreat()
         self._moving = index
         settle_time, stable = self._settle()
-        done = candidates[info["candidate_rank"]]
         T = self.cell.T_world_container
-        planned_world = T[:3, :3] @ np.asarray(done.position) + T[:3, 3]
-        realisation = self._realisation(index, planned_world, done.yaw, settle_time, stable)
+        planned_world = T[:3, :3] @ np.asarray(candidate.position) + T[:3, 3]
+        realisation = self._realisation(index, planned_world, candidate.yaw, settle_time, stable)
         success = realisation.in_container
         if success:
             self._placed.append(index)
@@ -156,12 +168,26 @@ class RobotExecutor(PhysicsExecutor):
         scan = self.camera.scan(self.data).heightmap
         return ExecutionOutcome(heightmap=scan, success=success, info=info)
 
-    def _fail(self, index: int, info: dict, reason: str) -> ExecutionOutcome:
+    def _fail(self, index: int, info: dict, reason: str,
+              dropped: bool = False) -> ExecutionOutcome:
+        """A failed placement. An object dropped in transit falls and settles where it may;
+        one that came to rest inside the container stays (the scan sees it), any other is
+        cleared away (parked)."""
         self.suction.release(self.data)
-        self._park(index)
+        kept = False
+        if dropped:
+            self._moving = index
+            self._settle()
+            self._moving = None
+            kept = self._inside(index)
+        if kept:
+            self._placed.append(index)
+        else:
+            self._park(index)
         self._retreat()
         mujoco.mj_forward(self.model, self.data)
         info["error"] = reason
+        info["dropped_in_container"] = kept
         return ExecutionOutcome(heightmap=self.camera.scan(self.data).heightmap, success=False,
                                 info=info)
 
@@ -187,26 +213,59 @@ class RobotExecutor(PhysicsExecutor):
         self.arm.move_to(grasp + up, 0.0)
         self.arm.move_straight(grasp + [0, 0, 0.001], 0.0)
         self.suction.attach(self.data, self.bodies[index])
-        self.arm.move_straight(grasp + 2 * up, 0.0)
+        self._carrying = True
+        hang = float(self.objects[index].suction_point[2])  # object reaches this far below
+        safe = self._rim() + hang + self.robot.transit_clearance
+        self.arm.move_straight([grasp[0], grasp[1], max(grasp[2] + 2 * up[2], safe)], 0.0)
+        if self.suction.lost:
+            raise SuctionError(self.suction.lost)
+
+    def _place_poses(self, index: int, placement: Placement) -> tuple[np.ndarray, np.ndarray]:
+        """Tool positions above the container (transit) and at the release of ``placement``."""
+        T = self.cell.T_world_container
+        origin = T[:3, :3] @ np.asarray(placement.position) + T[:3, 3]
+        grasp = origin + rotation_z(placement.yaw) @ np.asarray(self.objects[index].suction_point,
+                                                                 dtype=float)
+        release = grasp + [0, 0, self.robot.place_clearance]
+        hang = grasp[2] - origin[2]  # how far the held object reaches below the cup
+        transit = np.array([release[0], release[1],
+                            max(release[2], self._rim() + hang + self.robot.transit_clearance)])
+        return transit, release
+
+    def _rim(self) -> float:
+        """World height of the container's rim [m]."""
+        return float(self.cell.T_world_container[2, 3] + self.cell.container.height)
+
+    def _solve_place(self, index: int, placement: Placement) -> np.ndarray:
+        """Joint targets over the container for ``placement``, after checking that the whole
+        descent is reachable (raises UnreachableError)."""
+        transit, release = self._place_poses(index, placement)
+        q_transit = self.ik.solve(tool_target(transit, placement.yaw), self.arm.target)
+        self.ik.solve(tool_target(release, placement.yaw), q_transit)
+        return q_transit
+
+    def _reachable(self, index: int, placement: Placement) -> bool:
+        """Whether the arm can carry object ``index`` down to ``placement``."""
+        try:
+            self._solve_place(index, placement)
+        except UnreachableError:
+            return False
+        return True
 
     def _place(self, index: int, placement: Placement) -> None:
         """Moves the held object to ``placement`` (raises UnreachableError before moving)."""
-        T = self.cell.T_world_container
-        rotation = np.array([[math.cos(placement.yaw), -math.sin(placement.yaw), 0.0],
-                             [math.sin(placement.yaw), math.cos(placement.yaw), 0.0],
-                             [0.0, 0.0, 1.0]])
-        origin = T[:3, :3] @ np.asarray(placement.position) + T[:3, 3]
-        grasp = origin + rotation @ np.asarray(self.objects[index].suction_point, dtype=float)
-        release = grasp + [0, 0, self.robot.place_clearance]
-        rim = T[2, 3] + self.cell.container.height
-        hang = grasp[2] - origin[2]  # how far the held object reaches below the cup
-        transit = np.array([release[0], release[1],
-                            max(release[2], rim + hang + self.robot.transit_clearance)])
-        # Check reachability of the whole descent before the arm moves.
-        q_transit = self.ik.solve(tool_target(transit, placement.yaw), self.arm.target)
-        self.ik.solve(tool_target(release, placement.yaw), q_transit)
-        self.arm.move_joints([q_transit])
+        self._solve_place(index, placement)
+        transit, release = self._place_poses(index, placement)
+        # A straight line at a safe height: a joint-space move could sag into the walls.
+        lifted = self.data.site(Cell.TOOL_SITE).xpos
+        self.arm.move_straight([transit[0], transit[1], max(transit[2], lifted[2])],
+                               placement.yaw, start_yaw=_yaw_of_tool(self.data))
+        self._carrying = False  # the slow final descent may press the object onto the pile
+        if self.suction.lost:
+            raise SuctionError(self.suction.lost)
         self.arm.move_straight(release, placement.yaw)
+        if self.suction.lost:
+            raise SuctionError(self.suction.lost)
         if self.suction.slip(self.data) > self.robot.max_slip:
             raise SuctionError("object slipped off the cup during transport")
 

@@ -4,6 +4,14 @@ At attach time the weld's relative pose is set from the current tool and object 
 the object does not jump; ``data.eq_active`` toggles it. The weld data layout is MuJoCo's:
 anchor (3), relative pose of body2 in body1's frame (position 3, quaternion 4), torque
 scale (1), with body1 the tool and body2 the object.
+
+Vacuum loss: a weld holds any load, a suction cup does not. :meth:`Suction.load` is the
+force the cup must apply while the held object touches nothing but the cup: its weight and
+inertia, mass times acceleration against gravity. Pushing the object away from the cup is
+free (compression); pulling it (tension) and shear (divided by the lip friction) draw on the
+vacuum's holding force. Above it the seal breaks and the object drops
+(:meth:`Suction.check_vacuum`). While it touches something else (pressed onto the table or
+the pile) the load is mostly compression, which a cup takes, so it is not checked.
 """
 
 from __future__ import annotations
@@ -19,7 +27,19 @@ WELD_PREFIX = "suction/"
 
 
 class SuctionError(PlannerError):
-    """Attach without contact, or an unknown object."""
+    """Attach without contact, an unknown object, or vacuum lost in transit."""
+
+
+CUP_HOLDING_FORCE = 40.0
+"""[N] load a cup holds before the seal breaks: a 42 mm cup at -60 kPa holds about 83 N,
+with the usual safety factor of 2 for moving loads."""
+
+CUP_FRICTION = 0.5
+"""Friction coefficient of the cup lip on the object: shear costs 1/mu times its force."""
+
+SEAL_TIME_CONSTANT = 0.02
+"""[s] a seal breaks under a sustained load, not a single-step spike: the load is low-pass
+filtered with this time constant before it is compared with the holding force."""
 
 
 def add_suction_welds(spec: mujoco.MjSpec, tool_body: str, object_bodies: Sequence[str]) -> None:
@@ -46,7 +66,7 @@ class Suction:
     """Switches the suction welds of a compiled model."""
 
     def __init__(self, model: mujoco.MjModel, tool_body: str, cup_geom: str,
-                 max_gap: float = 0.006) -> None:
+                 max_gap: float = 0.006, holding_force: float = CUP_HOLDING_FORCE) -> None:
         """Finds the welds.
 
         Args:
@@ -54,11 +74,15 @@ class Suction:
             tool_body: body carrying the cup.
             cup_geom: collision geom of the cup face.
             max_gap: an object closer than this to the cup can be attached [m].
+            holding_force: load above which the vacuum is lost [N].
         """
         self.model = model
         self.tool = model.body(tool_body).id
         self.cup = model.geom(cup_geom).id
         self.max_gap = max_gap
+        self.holding_force = holding_force
+        self.lost: str | None = None
+        self._filtered = np.zeros(3)
         self.welds = {model.eq(i).name[len(WELD_PREFIX):]: i for i in range(model.neq)
                       if model.eq(i).name.startswith(WELD_PREFIX)}
         self.held: str | None = None
@@ -94,6 +118,8 @@ class Suction:
         self.model.eq_data[eq, 10] = 1.0
         data.eq_active[eq] = 1
         self.held = name
+        self.lost = None
+        self._filtered = np.zeros(3)
 
     def release(self, data: mujoco.MjData) -> None:
         """Switches every suction weld off."""
@@ -108,3 +134,56 @@ class Suction:
         tool, obj = data.body(self.tool), data.body(self.held)
         relpos = tool.xmat.reshape(3, 3).T @ (obj.xpos - tool.xpos)
         return float(np.linalg.norm(relpos - self.model.eq_data[self.welds[self.held], 3:6]))
+
+    def load(self, data: mujoco.MjData) -> np.ndarray:
+        """Force ``float64[3]`` the cup must apply to the held object [N]: mass times its
+        centre of mass's acceleration against gravity (0 when nothing is held). Meaningful
+        while the object touches nothing else; runs ``mj_rnePostConstraint``."""
+        if self.held is None:
+            return np.zeros(3)
+        mujoco.mj_rnePostConstraint(self.model, data)
+        body = self.model.body(self.held).id
+        acceleration = np.zeros(6)  # [angular, linear] at the body's centre of mass
+        mujoco.mj_objectAcceleration(self.model, data, mujoco.mjtObj.mjOBJ_BODY, body,
+                                     acceleration, 0)
+        mass = float(self.model.body_mass[body])
+        return mass * (acceleration[3:] - self.model.opt.gravity)
+
+    def seal_load(self, data: mujoco.MjData) -> float:
+        """What the low-pass filtered load of :meth:`check_vacuum` asks of the vacuum [N]:
+        its tension (pulling the object towards the cup) plus its shear over the lip
+        friction; pushing the object away costs nothing."""
+        axis = data.geom_xpos[self.cup] - data.xpos[self.tool]  # flange -> cup face
+        axis = axis / np.linalg.norm(axis)
+        along = float(self._filtered @ axis)  # > 0: pushes the object away from the cup
+        shear = float(np.linalg.norm(self._filtered - along * axis))
+        return max(0.0, -along) + shear / CUP_FRICTION
+
+    def touching(self, data: mujoco.MjData) -> bool:
+        """Whether the held object is in contact with anything but the tool."""
+        if self.held is None:
+            return False
+        held = self.model.body(self.held).id
+        bodies = self.model.geom_bodyid
+        for c in data.contact[:data.ncon]:
+            pair = (bodies[c.geom1], bodies[c.geom2])
+            if held in pair and self.tool not in pair:
+                return True
+        return False
+
+    def check_vacuum(self, data: mujoco.MjData) -> bool:
+        """Drops the held object when, hanging free, its load (low-pass filtered with
+        :data:`SEAL_TIME_CONSTANT`) exceeds the holding force;
+        returns whether the vacuum holds. The loss is kept in :attr:`lost` until the next
+        attach."""
+        if self.held is None or self.touching(data):
+            return True
+        blend = min(1.0, self.model.opt.timestep / SEAL_TIME_CONSTANT)
+        self._filtered += blend * (self.load(data) - self._filtered)
+        load = self.seal_load(data)
+        if load <= self.holding_force:
+            return True
+        self.lost = f"vacuum lost: the load on the cup reached {load:.0f} N " \
+                    f"(holds {self.holding_force:.0f} N)"
+        self.release(data)
+        return False
