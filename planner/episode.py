@@ -15,6 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from planner.container import ContainerSpec
+from planner.errors import InvalidInputError
 from planner.feasibility import apply_placement
 from planner.metrics import PackingMetrics, compute_metrics
 from planner.packer import Packer, PackerConfig, Proposal
@@ -70,6 +71,52 @@ class GeometricExecutor:
 
 
 @dataclass(frozen=True)
+class EpisodeState:
+    """Where an episode stands between two steps: enough to continue it later.
+
+    Attributes:
+        steps: decisions made so far.
+        consumed: objects taken from the sequence so far (buffered, packed or failed).
+        buffer: names of the objects waiting in the buffer, in order.
+        packed: names of the packed objects, in order.
+        failed: names of the objects counted as failed, in order.
+        plan_times: planning time of every decision so far in [s].
+        heightmap: the container heightmap after the last step in [m].
+    """
+
+    steps: int
+    consumed: int
+    buffer: tuple[str, ...]
+    packed: tuple[str, ...]
+    failed: tuple[str, ...]
+    plan_times: tuple[float, ...]
+    heightmap: np.ndarray = field(repr=False, compare=False)
+
+    def to_dict(self) -> dict:
+        """JSON-ready record (without the heightmap, which is stored as an array)."""
+        return {"steps": self.steps, "consumed": self.consumed, "buffer": list(self.buffer),
+                "packed": list(self.packed), "failed": list(self.failed),
+                "plan_times": list(self.plan_times)}
+
+    @classmethod
+    def from_dict(cls, record: dict, heightmap: np.ndarray) -> EpisodeState:
+        """The state from :meth:`to_dict`'s record and the heightmap.
+
+        Raises:
+            InvalidInputError: a field is missing or of the wrong type.
+        """
+        try:
+            return cls(steps=int(record["steps"]), consumed=int(record["consumed"]),
+                       buffer=tuple(str(n) for n in record["buffer"]),
+                       packed=tuple(str(n) for n in record["packed"]),
+                       failed=tuple(str(n) for n in record["failed"]),
+                       plan_times=tuple(float(t) for t in record["plan_times"]),
+                       heightmap=np.asarray(heightmap, dtype=np.float32))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InvalidInputError(f"episode state record is incomplete: {exc}") from None
+
+
+@dataclass(frozen=True)
 class StepRecord:
     """One decision of an episode.
 
@@ -82,6 +129,7 @@ class StepRecord:
         plan_time: planning time of the decision in [s].
         proposal: the planner's full proposal (cost maps, candidates).
         outcome: the executor's outcome (None when nothing was executed).
+        state: where the episode stands after this step.
     """
 
     step: int
@@ -92,6 +140,7 @@ class StepRecord:
     plan_time: float
     proposal: Proposal
     outcome: ExecutionOutcome | None
+    state: EpisodeState
 
 
 @dataclass(frozen=True)
@@ -115,6 +164,7 @@ def run_episode(
     max_objects: int | None = None,
     on_step: Callable[[StepRecord, np.ndarray], None] | None = None,
     packer: Packer | None = None,
+    start: EpisodeState | None = None,
 ) -> EpisodeResult:
     """Packs a sequence of objects until it is exhausted or K placements failed.
 
@@ -131,18 +181,32 @@ def run_episode(
         max_objects: stop after this many objects were packed.
         on_step: called after every decision with its record and the new heightmap.
         packer: a packer to plan with (for callers that inspect its TSDF); its config wins.
+        start: continue from this state (``--resume``) instead of starting afresh; the
+            executor must already hold the matching scene (it is not reset). The result
+            holds the records of the new steps only, its metrics cover the whole episode.
+
+    Raises:
+        InvalidInputError: ``start`` names objects the sequence does not hold.
     """
     if packer is None:
         packer = Packer(container, config or PackerConfig())
     config = packer.config
     executor = executor or GeometricExecutor()
-    heightmap = executor.reset(container)
-    queue = deque(sequence)
-    buffer: list[ObjectShape] = []
+    if start is None:
+        start = EpisodeState(0, 0, (), (), (), (), executor.reset(container))
+    by_name = {s.name: s for s in sequence}
+    unknown = sorted({*start.buffer, *start.packed} - set(by_name))
+    if unknown or start.consumed > len(sequence):
+        raise InvalidInputError(
+            f"episode state does not fit the sequence (unknown objects: {unknown[:5]}, "
+            f"{start.consumed} of {len(sequence)} consumed)")
+    heightmap = start.heightmap
+    queue = deque(sequence[start.consumed:])
+    buffer: list[ObjectShape] = [by_name[n] for n in start.buffer]
     steps: list[StepRecord] = []
-    packed: list[ObjectShape] = []
-    failed: list[str] = []
-    times: list[float] = []
+    packed: list[ObjectShape] = [by_name[n] for n in start.packed]
+    failed: list[str] = list(start.failed)
+    times: list[float] = list(start.plan_times)
     limit = config.buffer_size
 
     while len(failed) < limit and (max_objects is None or len(packed) < max_objects):
@@ -173,8 +237,12 @@ def run_episode(
                 packed.append(shape)
             else:
                 failed.append(shape.name)
+        state = EpisodeState(
+            steps=start.steps + len(steps) + 1, consumed=len(sequence) - len(queue),
+            buffer=tuple(s.name for s in buffer), packed=tuple(s.name for s in packed),
+            failed=tuple(failed), plan_times=tuple(times), heightmap=heightmap)
         record = StepRecord(
-            step=len(steps),
+            step=start.steps + len(steps),
             buffer=names,
             placement=placement,
             success=success,
@@ -182,6 +250,7 @@ def run_episode(
             plan_time=proposal.timings["total"],
             proposal=proposal,
             outcome=outcome,
+            state=state,
         )
         steps.append(record)
         if on_step is not None:

@@ -17,14 +17,14 @@ from objectlib.cache import ObjectCache
 from objectlib.pipeline import import_entries
 from objectlib.records import ImportOptions
 from planner.container import ContainerSpec
-from planner.episode import EpisodeResult, StepRecord, run_episode
+from planner.episode import EpisodeResult, EpisodeState, StepRecord, run_episode
 from planner.errors import InvalidInputError
 from planner.heuristics import HEURISTICS
 from planner.packer import ORDERS, Packer, PackerConfig
 from planner.sequences import DEFAULT_LENGTH, generate_sequences, load_sequences
 from planner.shapes import ObjectShape
 from sdfpack.objects import load_object_set, set_entries
-from twin.runlog import RunWriter, atomic_write_npz
+from twin.runlog import RunDirError, RunWriter, atomic_write_npz, read_run
 
 MODES = ("robot", "physics", "geometric")
 
@@ -50,6 +50,11 @@ def add_pack_arguments(parser: argparse.ArgumentParser) -> None:
         "--max-objects", type=int, default=None, help="stop after packing this many"
     )
     parser.add_argument("--out", default="runs/latest", help="run directory to write")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the unfinished run in --out with its own settings")
+    parser.add_argument("--no-rehearse", dest="rehearse", action="store_false",
+                        help="physics/robot: execute the planner's choice without first "
+                             "trying candidates in simulation")
     parser.add_argument("--view", action="store_true", help="stream the run to the web viewer")
     parser.add_argument("--video", default=None, help="also record the run to this .mp4 or .gif")
     parser.add_argument("--host", default="127.0.0.1", help="viewer address (with --view)")
@@ -59,6 +64,13 @@ def add_pack_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _sequence(args: argparse.Namespace, shapes: dict[str, ObjectShape]) -> list[ObjectShape]:
+    names = getattr(args, "sequence_names", None)
+    if names is not None:  # resuming: the run's own sequence
+        unknown = sorted(set(names) - set(shapes))
+        if unknown:
+            raise InvalidInputError(f"the run's sequence names objects the object set lacks: "
+                                    f"{', '.join(unknown[:5])}")
+        return [shapes[n] for n in names]
     if args.sequence is None:
         return generate_sequences(list(shapes), 1, args.length, args.seed).resolve(shapes, 0)
     file, sep, index = args.sequence.rpartition(":")
@@ -98,6 +110,7 @@ def _step_payload(record: StepRecord, heightmap_after: np.ndarray, tsdf) -> tupl
             for m in proposal.score_maps
         ],
         "execution": record.outcome.info if record.outcome else None,
+        "episode": record.state.to_dict(),
     }
     return info, arrays
 
@@ -133,6 +146,8 @@ def _meta(
             "weights": asdict(config.weights),
             "stability": asdict(config.stability),
             "truncation": config.truncation,
+            "max_objects": args.max_objects,
+            "length": args.length,
         },
         "versions": {
             "sdfpack": version("sdfpack"),
@@ -146,7 +161,10 @@ def _meta(
 
 
 def run_pack(args: argparse.Namespace, console: Console) -> int:
-    """Runs one packing episode and writes its run directory; returns the exit code."""
+    """Runs one packing episode (or continues one) and writes its run directory; returns the
+    exit code."""
+    if getattr(args, "resume", False):
+        args = _resumed_args(args)
     if args.mode not in MODES:
         raise InvalidInputError(f"mode '{args.mode}' does not exist. Available: {', '.join(MODES)}")
     if args.video and args.mode == "geometric":
@@ -166,12 +184,12 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
         sequence = _twin_shapes(sequence, executor)
     meta = _meta(args, container, config, sequence)
     if executor is not None:
+        meta["rehearsal"] = asdict(executor.rehearsal_params)
         meta["bodies"] = _body_records(executor)
         meta["T_world_container"] = executor.cell.T_world_container.tolist()
-    writer = RunWriter(args.out, meta)
+    writer, start = _open_run(args, meta, executor)
     live = _start_live_view(args, console) if args.view else None
-    trajectory: list[tuple[np.ndarray, np.ndarray]] = []
-    packed_volume = 0.0
+    packed_volume = sum(loaded.shapes[n].volume for n in start.packed) if start else 0.0
     total = min(len(sequence), args.max_objects or len(sequence))
     with Progress(
         TextColumn("[bold]packing"),
@@ -182,7 +200,8 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
         console=console,
         transient=True,
     ) as progress:
-        task = progress.add_task("pack", total=total, status="")
+        task = progress.add_task("pack", total=total, status="",
+                                 completed=len(start.packed) if start else 0)
         packer = Packer(container, config)
 
         def on_step(record: StepRecord, heightmap: np.ndarray) -> None:
@@ -194,7 +213,7 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
             if executor is not None:
                 times, frames = executor.take_trajectory()
                 arrays["trajectory_time"], arrays["trajectory_qpos"] = times, frames
-                trajectory.append((times, frames))
+                arrays.update(executor.snapshot())
             writer.write_step(
                 info, arrays, {"packed_volume": packed_volume, "steps": record.step + 1}
             )
@@ -205,16 +224,16 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
 
         try:
             result = run_episode(sequence, container, config, executor=executor,
-                                 max_objects=args.max_objects, on_step=on_step, packer=packer)
+                                 max_objects=args.max_objects, on_step=on_step, packer=packer,
+                                 start=start)
         finally:
             if executor is not None:
                 executor.close()
-    if trajectory:
-        times = np.concatenate([t for t, _ in trajectory])
-        frames = np.concatenate([f for _, f in trajectory])
-        atomic_write_npz(Path(args.out) / "trajectory.npz", {"time": times, "qpos": frames})
+    if executor is not None:
+        _write_trajectory(writer)
     metrics = result.metrics.to_dict()
-    metrics.update(_drift_summary(result))
+    metrics.update(_drift_summary([s["execution"] for s in writer.steps
+                                   if s.get("execution")]))
     writer.finish(metrics)
     _print_summary(console, result, Path(args.out))
     if args.video:
@@ -228,6 +247,59 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     else:
         console.print(f"View it: [bold]sdfpack view {args.out}[/]")
     return 0
+
+
+def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
+    """The options of the unfinished run in ``args.out``: the run's own settings win."""
+    run = read_run(args.out).run
+    if run.get("status") == "finished":
+        raise RunDirError(f"run '{args.out}' already finished: nothing to resume")
+    cfg = run.get("config", {})
+    c = run.get("container", {})
+    try:
+        resumed = {"mode": run["mode"], "objects": run["objects_spec"], "seed": run["seed"],
+                   "method": cfg["method"], "order": cfg["order"], "buffer": cfg["buffer_size"],
+                   "max_objects": cfg.get("max_objects"), "length": cfg.get("length"),
+                   "container": f"{c['width']}x{c['depth']}x{c['height']}",
+                   "sequence_names": list(run["sequence"]),
+                   "rehearse": run.get("rehearsal", {}).get("enabled", True)}
+    except (KeyError, TypeError) as exc:
+        raise RunDirError(f"run '{args.out}' lacks the settings to resume it: {exc}") from None
+    return argparse.Namespace(**{**vars(args), **resumed})
+
+
+def _open_run(args: argparse.Namespace, meta: dict, executor):
+    """The run writer and, when resuming, the episode state to continue from (the
+    executor's scene restored to it)."""
+    if not getattr(args, "resume", False):
+        return RunWriter(args.out, meta), None
+    writer = RunWriter.resume(args.out)
+    recorded = read_run(args.out).run
+    if recorded.get("bodies") != meta.get("bodies") or \
+            recorded.get("sequence") != meta["sequence"]:
+        raise RunDirError(f"run '{args.out}' was recorded with other objects or bodies: "
+                          f"cannot resume it with this object set")
+    if not writer.steps:
+        return writer, None
+    last = writer.steps[-1]
+    if "episode" not in last:
+        raise RunDirError(f"run '{args.out}' was written by an sdfpack without --resume")
+    arrays = read_run(args.out).step_arrays(len(writer.steps) - 1)
+    start = EpisodeState.from_dict(last["episode"], arrays["heightmap_after"])
+    if executor is not None:
+        executor.restore(arrays)
+    return writer, start
+
+
+def _write_trajectory(writer: RunWriter) -> None:
+    """``trajectory.npz``: every step's trajectory chunk, in order (resumed runs too)."""
+    run = read_run(writer.path)
+    chunks = [run.step_arrays(i) for i in range(len(run.steps))]
+    times = [c["trajectory_time"] for c in chunks if "trajectory_time" in c]
+    frames = [c["trajectory_qpos"] for c in chunks if "trajectory_qpos" in c]
+    if times:
+        atomic_write_npz(writer.path / "trajectory.npz",
+                         {"time": np.concatenate(times), "qpos": np.concatenate(frames)})
 
 
 def _start_live_view(args: argparse.Namespace, console: Console):
@@ -298,7 +370,14 @@ def _executor(args: argparse.Namespace, container: ContainerSpec, config: Packer
     objects = [hulled[s.name] for s in sequence[:count]]
     console.print(f"building the MuJoCo cell with {len(objects)} object bodies ...")
     cls = RobotExecutor if args.mode == "robot" else PhysicsExecutor
-    return cls(objects, container)
+    return cls(objects, container, rehearsal=_rehearsal(args))
+
+
+def _rehearsal(args: argparse.Namespace):
+    """Rehearsal settings of a twin run (``--no-rehearse`` switches it off)."""
+    from twin.rehearsal import RehearsalParams
+
+    return RehearsalParams(enabled=getattr(args, "rehearse", True))
 
 
 TWIN_CLEARANCE = 0.004
@@ -328,10 +407,9 @@ def _body_records(executor) -> dict:
             for body, obj in zip(executor.bodies, executor.objects, strict=True)}
 
 
-def _drift_summary(result: EpisodeResult) -> dict:
+def _drift_summary(executions: list[dict]) -> dict:
     """Predicted-vs-settled statistics of the executed placements (twin modes)."""
-    infos = [s.outcome.info for s in result.steps
-             if s.outcome is not None and "position_drift" in s.outcome.info]
+    infos = [i for i in executions if "position_drift" in i]
     if not infos:
         return {}
     drift = np.array([i["position_drift"] for i in infos])

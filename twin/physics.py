@@ -294,6 +294,38 @@ class PhysicsExecutor:
         return choose_candidate(candidates, lambda c: timed(index, c), self.rehearsal_params,
                                 self.cell.container.cell_xy, reachable)
 
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The scene between two steps, as arrays for a step file: MuJoCo's integration
+        state and which bodies are used and placed (see :meth:`restore`)."""
+        kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, kind))
+        mujoco.mj_getState(self.model, self.data, state, kind)
+        return {"sim_state": state, "sim_used": np.array(sorted(self._used), dtype=np.int64),
+                "sim_placed": np.array(self._placed, dtype=np.int64)}
+
+    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
+        """Puts the scene back as :meth:`snapshot` saw it (``--resume``).
+
+        Raises:
+            PlannerError: the snapshot was taken in another cell (other bodies or model).
+        """
+        kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        try:
+            state = np.asarray(snapshot["sim_state"], dtype=np.float64)
+            used = [int(i) for i in snapshot["sim_used"]]
+            placed = [int(i) for i in snapshot["sim_placed"]]
+        except KeyError as exc:
+            raise PlannerError(f"step file has no simulation snapshot ({exc})") from None
+        if state.shape != (mujoco.mj_stateSize(self.model, kind),) or \
+                not set(used) | set(placed) <= set(range(len(self.bodies))):
+            raise PlannerError("the simulation snapshot was taken in another cell")
+        self._used, self._placed, self._moving = set(used), placed, None
+        for i in range(len(self.bodies)):
+            self._activate(i, i in self._placed)
+        mujoco.mj_setState(self.model, self.data, state, kind)
+        mujoco.mj_forward(self.model, self.data)
+        self._frames, self._frame_times = [], []
+
     def _arrival(self, name: str) -> int:
         """The first unused body of an object called ``name`` (buffers reorder arrivals)."""
         for i, obj in enumerate(self.objects):

@@ -113,6 +113,12 @@ class RobotExecutor(PhysicsExecutor):
         self.suction.release(self.data)
         return self.camera.scan(self.data).heightmap
 
+    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
+        """Puts the scene back as :meth:`snapshot` saw it, the arm holding its posture."""
+        super().restore(snapshot)
+        self.suction.release(self.data)
+        self.arm.target = self.data.ctrl[self.arm.actuators].copy()
+
     def execute(self, shape: ObjectShape, placement: Placement,
                 proposal: Proposal) -> ExecutionOutcome:
         """Picks the object from staging, places it as planned (or the next reachable

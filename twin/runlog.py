@@ -71,6 +71,33 @@ class RunWriter:
         }
         atomic_write_json(self.path / "run.json", self._run)
 
+    @classmethod
+    def resume(cls, run_dir: str | os.PathLike) -> RunWriter:
+        """Reopens an unfinished run to append steps; a step file its ``run.json`` does not
+        list yet (a crash between the two writes) is removed.
+
+        Raises:
+            RunDirError: not a run directory, or the run already finished.
+        """
+        data = read_run(run_dir)
+        if data.run.get("status") == "finished":
+            raise RunDirError(f"run '{data.path}' already finished: nothing to resume")
+        writer = cls.__new__(cls)
+        writer.path = data.path
+        writer._run = data.run
+        done = len(data.steps)
+        for index in range(done):
+            data.step_arrays(index)  # every listed step must be readable
+        for stale in (writer.path / "steps").glob("*.npz"):
+            if not stale.stem.isdigit() or int(stale.stem) >= done:
+                stale.unlink()
+        return writer
+
+    @property
+    def steps(self) -> list[dict]:
+        """The step records written so far."""
+        return list(self._run["steps"])
+
     def write_step(self, record: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
                    metrics: Mapping[str, Any]) -> None:
         """Appends one step: its arrays first, then the records that point at them.

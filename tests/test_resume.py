@@ -1,0 +1,69 @@
+"""``sdfpack pack --resume``: a crashed run continues where its last finished step left it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdfpack.cli import main
+from twin.runlog import read_run
+
+
+def _crash_after(run_dir: Path, steps: int) -> None:
+    """Leaves the run as a crash after ``steps`` steps would: later records gone, status
+    running, no trajectory yet, and one orphan step file written just before the crash."""
+    run = json.loads((run_dir / "run.json").read_text())
+    run["steps"], run["status"] = run["steps"][:steps], "running"
+    (run_dir / "run.json").write_text(json.dumps(run))
+    (run_dir / "trajectory.npz").unlink(missing_ok=True)
+    for late in sorted((run_dir / "steps").glob("*.npz"))[steps + 1:]:
+        late.unlink()
+
+
+def _decisions(run_dir: Path) -> list:
+    return [(s["placement"], s["success"], s["failed_objects"]) for s in read_run(run_dir).steps]
+
+
+def test_a_resumed_geometric_run_makes_the_same_decisions(tmp_path: Path) -> None:
+    full, crashed = tmp_path / "full", tmp_path / "crashed"
+    assert main(["pack", "--max-objects", "6", "--out", str(full)]) == 0
+    shutil.copytree(full, crashed)
+    _crash_after(crashed, 2)
+    assert (crashed / "steps" / "0002.npz").is_file()  # the orphan
+    assert main(["pack", "--resume", "--out", str(crashed)]) == 0
+    assert _decisions(crashed) == _decisions(full)
+    assert read_run(crashed).run["status"] == "finished"
+    a, b = read_run(crashed).metrics, read_run(full).metrics
+    assert a["packed_volume"] == b["packed_volume"] and a["count"] == b["count"]
+
+
+def test_a_resumed_physics_run_continues_the_same_simulation(tmp_path: Path) -> None:
+    full, crashed = tmp_path / "full", tmp_path / "crashed"
+    assert main(["pack", "--mode", "physics", "--max-objects", "4", "--out", str(full)]) == 0
+    shutil.copytree(full, crashed)
+    _crash_after(crashed, 2)
+    assert main(["pack", "--resume", "--out", str(crashed)]) == 0
+    assert _decisions(crashed) == _decisions(full)
+    settled = [[s["execution"][k] for k in ("position_drift", "tilt")]
+               for s in read_run(crashed).steps]
+    expected = [[s["execution"][k] for k in ("position_drift", "tilt")]
+                for s in read_run(full).steps]
+    np.testing.assert_allclose(settled, expected, atol=1e-9)
+    with np.load(crashed / "trajectory.npz") as a, np.load(full / "trajectory.npz") as b:
+        assert a["qpos"].shape == b["qpos"].shape
+        np.testing.assert_allclose(a["qpos"], b["qpos"], atol=1e-9)
+
+
+def test_resuming_a_finished_or_missing_run_is_a_clear_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    done = tmp_path / "done"
+    assert main(["pack", "--max-objects", "2", "--out", str(done)]) == 0
+    capsys.readouterr()
+    assert main(["pack", "--resume", "--out", str(done)]) == 2
+    assert "already finished" in capsys.readouterr().err
+    assert main(["pack", "--resume", "--out", str(tmp_path / "nothing")]) == 2
+    assert "not a run directory" in capsys.readouterr().err
