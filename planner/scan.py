@@ -101,6 +101,30 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
     return ScanResult(heightmap=heightmap, observed=observed, valid_fraction=fraction)
 
 
+def fuse_prediction(scan: ScanResult, predicted: np.ndarray) -> np.ndarray:
+    """The scan where the camera saw a cell; elsewhere the planner's prediction, capped by
+    what the scan leaves possible there.
+
+    One top-down camera cannot see behind tall objects. What is hidden is almost always what
+    the planner put there (``Packer.commit`` predicts it), and the visibility bound of
+    :func:`heightmap_from_depth` caps it, so an object that fell into the shadow still shows
+    up to the height of the occluding rays.
+
+    Args:
+        scan: the latest scan.
+        predicted: ``[nx, ny]`` heightmap the planner expects, in [m].
+
+    Returns:
+        ``float32[nx, ny]`` fused heightmap in [m].
+    """
+    predicted = np.asarray(predicted, dtype=np.float32)
+    if predicted.shape != scan.heightmap.shape:
+        raise InvalidInputError(f"predicted heightmap has shape {predicted.shape}, the scan "
+                                f"{scan.heightmap.shape}")
+    return np.where(scan.observed, scan.heightmap,
+                    np.minimum(scan.heightmap, predicted)).astype(np.float32)
+
+
 _COLUMN_SAMPLES = np.array([[0.5, 0.5], [0.1, 0.1], [0.1, 0.9], [0.9, 0.1], [0.9, 0.9]])
 """Where in a cell (fractions of the cell) its column is probed for free space."""
 

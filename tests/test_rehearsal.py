@@ -79,10 +79,10 @@ def test_rehearsal_restores_the_scene_and_vetoes_a_ball_on_an_edge() -> None:
     ball = _ball()
     executor = PhysicsExecutor([box, ball], CONTAINER)
     try:
-        executor.reset(CONTAINER)
+        empty = executor.reset(CONTAINER)
         box_shape = shape_from_mesh(box.visual, box.name, CONTAINER)
         first = make_placement(box_shape, CONTAINER, 0, 0, 0, 0, 0.0, 0.0)
-        executor.execute(box_shape, first, Proposal(first, (first,), (), np.zeros(0), {}))
+        scan = executor.execute(box_shape, first, Proposal(first, (first,), (), empty, {}))
         executor.take_trajectory()
 
         ball_shape = shape_from_mesh(ball.visual, ball.name, CONTAINER)
@@ -99,7 +99,7 @@ def test_rehearsal_restores_the_scene_and_vetoes_a_ball_on_an_edge() -> None:
         assert executor.data.time == before[2]
         assert len(executor.take_trajectory()[0]) == 0  # rehearsals record no frames
 
-        proposal = Proposal(on_edge, (on_edge, on_floor), (), np.zeros(0), {})
+        proposal = Proposal(on_edge, (on_edge, on_floor), (), scan.heightmap, {})
         outcome = executor.execute(ball_shape, on_edge, proposal)
     finally:
         executor.close()

@@ -8,7 +8,7 @@ import pytest
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
-from planner.scan import heightmap_from_depth
+from planner.scan import fuse_prediction, heightmap_from_depth
 from twin.camera import ScanCamera
 from twin.cell import CameraSpec, build_cell
 
@@ -123,3 +123,18 @@ def test_occlusion_shadow_is_bounded_by_the_occluding_rays() -> None:
     # The rays descend away from the tower: each hidden row lower than the one before.
     assert (np.diff(heights.max(axis=1)) < 0).all(), f"shadow heights {heights}"
     assert heights[-1].max() < 0.5 * top
+
+
+def test_hidden_cells_take_the_prediction_capped_by_the_scan() -> None:
+    camera = CameraSpec()
+    depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)  # floor at 0.1
+    depth[200:240, 300:340] = np.nan
+    scan = heightmap_from_depth(depth, camera.intrinsics(), _looking_down(0.9), CONTAINER)
+    hidden = ~scan.observed
+    predicted = np.full(CONTAINER.grid_shape, 0.05, dtype=np.float32)
+    predicted[hidden] = 0.25  # the planner expects a tall object where the camera is blind
+    fused = fuse_prediction(scan, predicted)
+    np.testing.assert_array_equal(fused[scan.observed], scan.heightmap[scan.observed])
+    np.testing.assert_allclose(fused[hidden], np.minimum(scan.heightmap[hidden], 0.25))
+    with pytest.raises(InvalidInputError, match="shape"):
+        fuse_prediction(scan, predicted[:3])

@@ -19,9 +19,11 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.episode import ExecutionOutcome
 from planner.errors import PlannerError
+from planner.feasibility import apply_placement
 from planner.meshgen import TriangleMesh, rotation_z
 from planner.packer import Proposal
 from planner.placement import Placement
+from planner.scan import fuse_prediction
 from planner.shapes import ObjectShape
 from twin.bodies import add_object_body, apply_physics_options
 from twin.camera import ScanCamera
@@ -244,11 +246,22 @@ class PhysicsExecutor:
         success = stable and realisation.in_container
         if success:
             self._placed.append(index)
-        scan = self.camera.scan(self.data).heightmap
+        scan = self._scan(proposal, shape, chosen if success else None)
         return ExecutionOutcome(heightmap=scan, success=success,
                                 info={"body": self.bodies[index], **realisation.to_dict(),
                                       "candidate_rank": candidates.index(chosen), **rehearsal,
                                       "timings": self.stopwatch.take()})
+
+    def _scan(self, proposal: Proposal, shape: ObjectShape,
+              placed: Placement | None) -> np.ndarray:
+        """Rescans the container; cells the camera cannot see take the planner's prediction
+        (the proposal's heightmap with ``placed`` added), capped by the scan
+        (:func:`planner.scan.fuse_prediction`)."""
+        scan = self.camera.scan(self.data)
+        predicted = proposal.heightmap if placed is None else apply_placement(
+            proposal.heightmap, shape.orientations[placed.yaw_index], placed.ix, placed.iy,
+            placed.z)
+        return fuse_prediction(scan, predicted)
 
     def _spawn(self, index: int, placement: Placement) -> np.ndarray:
         """Puts the object at ``placement`` just above its rest height; returns the planned

@@ -171,7 +171,7 @@ class RobotExecutor(PhysicsExecutor):
             self._placed.append(index)
         info.update(realisation.to_dict())
         info["arm_wall_contacts"] = self._arm_wall_contacts
-        scan = self.camera.scan(self.data).heightmap
+        scan = self._scan(proposal, shape, candidate if success else None)
         return ExecutionOutcome(heightmap=scan, success=success, info=info)
 
     def _fail(self, index: int, info: dict, reason: str,
