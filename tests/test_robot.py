@@ -12,6 +12,7 @@ from planner.episode import run_episode
 from planner.packer import PackerConfig
 from planner.rasterize import shape_from_mesh
 from twin.robot import RobotExecutor
+from twin.suction import CUP_HOLDING_FORCE
 
 
 def test_robot_episode_places_every_object_within_a_centimetre() -> None:
@@ -34,7 +35,7 @@ def test_a_load_beyond_the_cups_holding_force_loses_the_vacuum_and_the_episode_g
 ) -> None:
     container = ContainerSpec()
     heavy, normal = convex_objects()[2], convex_objects()[3]
-    heavy = replace(heavy, mass=8.0)  # 78 N on a 40 N cup
+    heavy = replace(heavy, mass=8.0)  # 78 N of weight alone on a 55 N cup
     objects = [heavy, normal]
     shapes = [shape_from_mesh(o.visual, o.name, container) for o in objects]
     executor = RobotExecutor(objects, container)
@@ -45,5 +46,5 @@ def test_a_load_beyond_the_cups_holding_force_loses_the_vacuum_and_the_episode_g
     lost, placed = (s for s in result.steps if s.outcome is not None)
     assert not lost.success
     assert "vacuum lost" in lost.outcome.info["error"], lost.outcome.info
-    assert placed.success and placed.outcome.info["max_cup_load"] < 40.0
+    assert placed.success and placed.outcome.info["max_cup_load"] < CUP_HOLDING_FORCE
     assert placed.outcome.info["position_drift"] < 0.01

@@ -47,6 +47,8 @@ class RobotParams:
         transit_clearance: gap between the held object's bottom and the rim in transit [m].
         place_clearance: the object is released this far above its planned rest height [m].
         max_slip: held-object displacement that counts as lost suction in [m].
+        max_pick_tilt: an object tilted more than this when the cup reaches it was knocked
+            over by the approach; the pick fails in [deg].
         record_rate: trajectory frames per simulated second [Hz].
     """
 
@@ -54,6 +56,7 @@ class RobotParams:
     transit_clearance: float = 0.05
     place_clearance: float = 0.004
     max_slip: float = 0.01
+    max_pick_tilt: float = 10.0
     record_rate: float = 30.0
 
 
@@ -214,17 +217,37 @@ class RobotExecutor(PhysicsExecutor):
         return body.xmat.reshape(3, 3) @ point + body.xpos
 
     def _pick(self, index: int) -> None:
+        """Approaches, descends onto the suction point, attaches and lifts (as high as the
+        transit needs, or as the arm reaches above the staging table)."""
         grasp = self._suction_world(index)
         up = np.array([0.0, 0.0, self.robot.approach_height])
         self.arm.move_to(grasp + up, 0.0)
         self.arm.move_straight(grasp + [0, 0, 0.001], 0.0)
+        tilt = math.degrees(math.acos(np.clip(self.data.body(self.bodies[index]).xmat[8],
+                                              -1.0, 1.0)))
+        if tilt > self.robot.max_pick_tilt:
+            raise SuctionError(f"the cup knocked the object over on the staging table "
+                               f"(tilted {tilt:.0f} deg)")
         self.suction.attach(self.data, self.bodies[index])
         self._carrying = True
-        hang = float(self.objects[index].suction_point[2])  # object reaches this far below
-        safe = self._rim() + hang + self.robot.transit_clearance
-        self.arm.move_straight([grasp[0], grasp[1], max(grasp[2] + 2 * up[2], safe)], 0.0)
+        self.arm.move_straight(self._lift_target(index, grasp), 0.0)
         if self.suction.lost:
             raise SuctionError(self.suction.lost)
+
+    def _lift_target(self, index: int, grasp: np.ndarray) -> np.ndarray:
+        """Where to lift a grasped object: high enough to carry it over the rim, else the
+        highest point above the grasp the arm reaches (the transit climbs the rest)."""
+        hang = float(self.objects[index].suction_point[2])  # object reaches this far below
+        low = grasp[2] + 2 * self.robot.approach_height
+        high = max(low, self._rim() + hang + self.robot.transit_clearance)
+        for z in np.arange(high, low, -0.02):
+            target = np.array([grasp[0], grasp[1], z])
+            try:
+                self.ik.solve(tool_target(target, 0.0), self.arm.target)
+            except UnreachableError:
+                continue
+            return target
+        return np.array([grasp[0], grasp[1], low])
 
     def _place_poses(self, index: int, placement: Placement) -> tuple[np.ndarray, np.ndarray]:
         """Tool positions above the container (transit) and at the release of ``placement``."""

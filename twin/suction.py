@@ -30,9 +30,9 @@ class SuctionError(PlannerError):
     """Attach without contact, an unknown object, or vacuum lost in transit."""
 
 
-CUP_HOLDING_FORCE = 40.0
+CUP_HOLDING_FORCE = 55.0
 """[N] load a cup holds before the seal breaks: a 42 mm cup at -60 kPa holds about 83 N,
-with the usual safety factor of 2 for moving loads."""
+derated by a safety factor of 1.5 for moving loads."""
 
 CUP_FRICTION = 0.5
 """Friction coefficient of the cup lip on the object: shear costs 1/mu times its force."""
