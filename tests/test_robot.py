@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import mujoco
 import numpy as np
+import pytest
 from test_physics import assert_realised, convex_objects
 
 from planner.container import ContainerSpec
@@ -12,7 +14,7 @@ from planner.episode import run_episode
 from planner.packer import PackerConfig
 from planner.rasterize import shape_from_mesh
 from twin.robot import RobotExecutor
-from twin.suction import CUP_HOLDING_FORCE
+from twin.suction import CUP_HOLDING_FORCE, SuctionError
 
 
 def test_robot_episode_places_every_object_within_a_centimetre() -> None:
@@ -48,3 +50,20 @@ def test_a_load_beyond_the_cups_holding_force_loses_the_vacuum_and_the_episode_g
     assert "vacuum lost" in lost.outcome.info["error"], lost.outcome.info
     assert placed.success and placed.outcome.info["max_cup_load"] < CUP_HOLDING_FORCE
     assert placed.outcome.info["position_drift"] < 0.01
+
+
+def test_a_pick_that_finds_the_object_knocked_over_fails_clearly() -> None:
+    container = ContainerSpec()
+    box = convex_objects()[2]
+    executor = RobotExecutor([box], container)
+    try:
+        executor.reset(container)
+        executor._stage(0)
+        qadr = executor._qadr(0)
+        executor.data.qpos[qadr + 3:qadr + 7] = [np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0]  # on its side
+        executor.data.qpos[qadr + 2] += 0.05  # its half depth above the table, to be safe
+        mujoco.mj_forward(executor.model, executor.data)
+        with pytest.raises(SuctionError, match="knocked the object over"):
+            executor._pick(0)
+    finally:
+        executor.close()
