@@ -93,9 +93,13 @@ def _step_payload(record: StepRecord, heightmap_after: np.ndarray, tsdf) -> tupl
         arrays[f"z_{key}"] = m.z
         for name, values in m.terms.items():
             arrays[f"term_{name}_{key}"] = values
+    planned = record.placement.to_dict() if record.placement else None
+    execution = dict(record.outcome.info) if record.outcome else None
+    executed = execution.pop("executed", None) if execution else None
     info = {
         "buffer": list(record.buffer),
-        "placement": record.placement.to_dict() if record.placement else None,
+        "placement": executed or planned,  # what was carried out (rehearsal may move it)
+        "planned": planned,
         "candidates": [c.to_dict() for c in proposal.candidates],
         "success": record.success,
         "failed_objects": list(record.failed_objects),
@@ -109,7 +113,7 @@ def _step_payload(record: StepRecord, heightmap_after: np.ndarray, tsdf) -> tupl
             }
             for m in proposal.score_maps
         ],
-        "execution": record.outcome.info if record.outcome else None,
+        "execution": execution,
         "episode": record.state.to_dict(),
     }
     return info, arrays

@@ -250,6 +250,7 @@ class PhysicsExecutor:
         return ExecutionOutcome(heightmap=scan, success=success,
                                 info={"body": self.bodies[index], **realisation.to_dict(),
                                       "candidate_rank": candidates.index(chosen), **rehearsal,
+                                      "executed": chosen.to_dict(),
                                       "timings": self.stopwatch.take()})
 
     def _scan(self, proposal: Proposal, shape: ObjectShape,

@@ -157,6 +157,7 @@ class RobotExecutor(PhysicsExecutor):
             except SuctionError as exc:
                 return self._fail(index, info, f"dropped in transit: {exc}", dropped=True)
             info["candidate_rank"] = ranked.index(candidate)
+            info["executed"] = candidate.to_dict()
             break
         else:
             return self._fail(index, info, "no candidate reachable")
