@@ -85,7 +85,8 @@ class ArmIK:
         self.frame_task = mink.FrameTask(tool_site, "site", position_cost=1.0,
                                          orientation_cost=1.0, lm_damping=1e-3)
         self.posture_task = mink.PostureTask(model, cost=self.params.posture_cost)
-        self.posture_task.set_target(np.asarray(rest_q, dtype=float))
+        self.rest_q = np.asarray(rest_q, dtype=float)
+        self.posture_task.set_target(self.rest_q)
         joint_names = [model.joint(j).name for j in range(model.njnt)]
         self.limits: list = [
             mink.ConfigurationLimit(model),
@@ -110,8 +111,18 @@ class ArmIK:
             q_start: joint positions to start from [rad] (the current arm state).
 
         Raises:
-            UnreachableError: no convergence within the tolerances and iterations.
+            UnreachableError: no convergence within the tolerances and iterations, from
+                ``q_start`` nor from the rest posture (a second start escapes the local
+                minima a joint or wall limit can hold the first in).
         """
+        try:
+            return self._solve_from(T_world_tool, q_start)
+        except UnreachableError:
+            if np.allclose(q_start, self.rest_q):
+                raise
+            return self._solve_from(T_world_tool, self.rest_q)
+
+    def _solve_from(self, T_world_tool: np.ndarray, q_start: Sequence[float]) -> np.ndarray:
         p = self.params
         self.configuration.update(np.asarray(q_start, dtype=float))
         rotation = mink.SO3.from_matrix(np.asarray(T_world_tool[:3, :3]))
