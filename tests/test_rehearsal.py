@@ -62,7 +62,16 @@ def test_when_nothing_rehearses_well_the_least_bad_reachable_candidate_is_kept()
                       "rehearsal_passed": False}
 
 
-@pytest.mark.parametrize("field", ["max_candidates", "max_drift", "max_tilt_deg", "max_time"])
+def test_an_object_whose_every_rehearsal_fails_badly_is_not_placed() -> None:
+    outcomes = {(0, 0): Result(0.03, 0.0), (9, 9): Result(0.0, math.radians(40.0))}
+    chosen, record = choose_candidate([_at(0, 0), _at(9, 9)], lambda c: outcomes[(c.ix, c.iy)],
+                                      RehearsalParams(), 0.01)
+    assert chosen is None
+    assert record["rehearsals"] == 2 and record["rehearsal_error"] == pytest.approx(6.0)
+
+
+@pytest.mark.parametrize("field", ["max_candidates", "max_drift", "max_tilt_deg", "max_time",
+                                   "veto"])
 def test_invalid_rehearsal_params_are_errors(field: str) -> None:
     with pytest.raises(InvalidInputError, match=field):
         RehearsalParams(**{field: 0})

@@ -235,6 +235,8 @@ class PhysicsExecutor:
         index = self._arrival(shape.name)
         candidates = candidate_pool(shape, self.cell.container, placement, proposal)
         chosen, rehearsal = self._rehearsed(index, candidates)
+        if chosen is None:
+            return self._set_aside(index, proposal, rehearsal)
         saved = (self.data.qpos.copy(), self.data.qvel.copy(), self.data.time)
         planned_world = self._spawn(index, chosen)
         settle_time, stable = self._settle()
@@ -253,7 +255,16 @@ class PhysicsExecutor:
                                       "executed": chosen.to_dict(),
                                       "timings": self.stopwatch.take()})
 
-    def _scan(self, proposal: Proposal, shape: ObjectShape,
+    def _set_aside(self, index: int, proposal: Proposal, rehearsal: dict) -> ExecutionOutcome:
+        """A failed placement without executing it: no candidate rehearsed well enough."""
+        self._park(index)
+        mujoco.mj_forward(self.model, self.data)
+        info = {"body": self.bodies[index], **rehearsal, "set_aside": True,
+                "error": "set aside: no candidate rehearsed within the veto tolerance"}
+        return ExecutionOutcome(heightmap=self._scan(proposal, None, None), success=False,
+                                info={**info, "timings": self.stopwatch.take()})
+
+    def _scan(self, proposal: Proposal, shape: ObjectShape | None,
               placed: Placement | None) -> np.ndarray:
         """Rescans the container; cells the camera cannot see take the planner's prediction
         (the proposal's heightmap with ``placed`` added), capped by the scan
@@ -300,7 +311,7 @@ class PhysicsExecutor:
 
     def _rehearsed(self, index: int, candidates: list[Placement],
                    reachable: Callable[[Placement], bool] | None = None
-                   ) -> tuple[Placement, dict]:
+                   ) -> tuple[Placement | None, dict]:
         """The candidate to execute and what rehearsing it found (see :mod:`twin.rehearsal`)."""
         if not self.rehearsal_params.enabled:
             return candidates[0], {}

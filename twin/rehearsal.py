@@ -38,6 +38,9 @@ class RehearsalParams:
         max_drift: a good rehearsal moves the object at most this far in [m].
         max_tilt_deg: and tilts it at most this much in [deg].
         max_time: settling time of one rehearsal in [s].
+        veto: when even the best rehearsal missed by more than this many tolerances, the
+            object is not placed at all (set aside, a failed placement) rather than placed
+            where it will fall.
     """
 
     enabled: bool = True
@@ -46,12 +49,13 @@ class RehearsalParams:
     max_drift: float = 0.005
     max_tilt_deg: float = 3.0
     max_time: float = 1.0
+    veto: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_candidates, int) or self.max_candidates < 1:
             raise InvalidInputError(
                 f"max_candidates must be a positive integer, got {self.max_candidates!r}")
-        for name in ("max_drift", "max_tilt_deg", "max_time"):
+        for name in ("max_drift", "max_tilt_deg", "max_time", "veto"):
             value = getattr(self, name)
             if not value > 0:  # NaN fails too
                 raise InvalidInputError(f"rehearsal {name} must be positive, got {value}")
@@ -107,15 +111,17 @@ def candidate_pool(shape: ObjectShape, container: ContainerSpec, placement: Plac
 def choose_candidate(candidates: list[Placement], rehearse: Callable[[Placement], Outcome],
                      params: RehearsalParams, cell_size: float,
                      reachable: Callable[[Placement], bool] | None = None
-                     ) -> tuple[Placement, dict]:
+                     ) -> tuple[Placement | None, dict]:
     """The first candidate (in rank order) that is reachable and rehearses well.
 
-    When none does, the reachable candidate that missed least (the first candidate when none
-    is reachable: executing it reports the failure).
+    When none does, the reachable candidate that missed least, unless it missed by more
+    than ``params.veto`` tolerances: then None (do not place the object). When no candidate
+    is reachable, the first (executing it reports the failure).
 
     Returns:
-        The candidate and a JSON-ready record: ``rehearsals`` (how many were simulated),
-        ``rehearsal_error`` of the chosen one (tolerance units) and ``rehearsal_passed``.
+        The candidate (or None) and a JSON-ready record: ``rehearsals`` (how many were
+        simulated), ``rehearsal_error`` of the best one (tolerance units) and
+        ``rehearsal_passed``.
     """
     best: tuple[float, Placement] | None = None
     failed: list[Placement] = []
@@ -135,9 +141,10 @@ def choose_candidate(candidates: list[Placement], rehearse: Callable[[Placement]
     if best is None:
         return candidates[0], {"rehearsals": 0, "rehearsal_passed": False}
     miss, chosen = best
-    return chosen, {"rehearsals": len(failed) + (miss <= 1.0),
-                    "rehearsal_error": miss if math.isfinite(miss) else None,
-                    "rehearsal_passed": miss <= 1.0}
+    record = {"rehearsals": len(failed) + (miss <= 1.0),
+              "rehearsal_error": miss if math.isfinite(miss) else None,
+              "rehearsal_passed": miss <= 1.0}
+    return (chosen if miss <= params.veto else None), record
 
 
 def _near(a: Placement, b: Placement, cells: float, cell_size: float) -> bool:

@@ -140,6 +140,10 @@ class RobotExecutor(PhysicsExecutor):
         self._stage(index)
         ranked = candidate_pool(shape, self.cell.container, placement, proposal)
         chosen, rehearsal = self._rehearsed(index, ranked, lambda c: self._reachable(index, c))
+        if chosen is None:
+            outcome = self._set_aside(index, proposal, rehearsal)
+            outcome.info.pop("timings")
+            return outcome
         candidates = [chosen] + [c for c in ranked if c != chosen]
         info: dict = {"body": body, "unreachable": 0, **rehearsal}
         self._arm_wall_contacts, self._max_load = 0, 0.0
