@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 from dataclasses import asdict
 from pathlib import Path
@@ -13,18 +12,16 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from objectlib.cache import ObjectCache
-from objectlib.pipeline import import_entries
-from objectlib.records import ImportOptions
 from planner.container import ContainerSpec
-from planner.episode import EpisodeResult, EpisodeState, StepRecord, run_episode
+from planner.episode import EpisodeResult, StepRecord, run_episode
 from planner.errors import InvalidInputError
 from planner.heuristics import HEURISTICS
 from planner.packer import ORDERS, Packer, PackerConfig
 from planner.sequences import DEFAULT_LENGTH, generate_sequences, load_sequences
 from planner.shapes import ObjectShape
-from sdfpack.objects import load_object_set, set_entries
-from twin.runlog import RunDirError, RunWriter, atomic_write_npz, read_run
+from sdfpack.objects import load_object_set
+from sdfpack.resume import open_run, resumed_args, write_trajectory
+from sdfpack.twin_setup import body_records, twin_executor, twin_shapes
 
 MODES = ("robot", "physics", "geometric")
 
@@ -168,7 +165,7 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     """Runs one packing episode (or continues one) and writes its run directory; returns the
     exit code."""
     if getattr(args, "resume", False):
-        args = _resumed_args(args)
+        args = resumed_args(args)
     if args.mode not in MODES:
         raise InvalidInputError(f"mode '{args.mode}' does not exist. Available: {', '.join(MODES)}")
     if args.video and args.mode == "geometric":
@@ -183,15 +180,15 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     for warning in loaded.warnings:
         console.print(f"[yellow]warning:[/] {warning}")
     sequence = _sequence(args, loaded.shapes)
-    executor = _executor(args, container, config, sequence, console)
+    executor = twin_executor(args, container, config, sequence, console)
     if executor is not None:
-        sequence = _twin_shapes(sequence, executor)
+        sequence = twin_shapes(sequence, executor)
     meta = _meta(args, container, config, sequence)
     if executor is not None:
         meta["rehearsal"] = asdict(executor.rehearsal_params)
-        meta["bodies"] = _body_records(executor)
+        meta["bodies"] = body_records(executor)
         meta["T_world_container"] = executor.cell.T_world_container.tolist()
-    writer, start = _open_run(args, meta, executor)
+    writer, start = open_run(args, meta, executor)
     live = _start_live_view(args, console) if args.view else None
     packed_volume = sum(loaded.shapes[n].volume for n in start.packed) if start else 0.0
     total = min(len(sequence), args.max_objects or len(sequence))
@@ -234,7 +231,7 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
             if executor is not None:
                 executor.close()
     if executor is not None:
-        _write_trajectory(writer)
+        write_trajectory(writer)
     metrics = result.metrics.to_dict()
     metrics.update(_drift_summary([s["execution"] for s in writer.steps
                                    if s.get("execution")]))
@@ -251,59 +248,6 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     else:
         console.print(f"View it: [bold]sdfpack view {args.out}[/]")
     return 0
-
-
-def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
-    """The options of the unfinished run in ``args.out``: the run's own settings win."""
-    run = read_run(args.out).run
-    if run.get("status") == "finished":
-        raise RunDirError(f"run '{args.out}' already finished: nothing to resume")
-    cfg = run.get("config", {})
-    c = run.get("container", {})
-    try:
-        resumed = {"mode": run["mode"], "objects": run["objects_spec"], "seed": run["seed"],
-                   "method": cfg["method"], "order": cfg["order"], "buffer": cfg["buffer_size"],
-                   "max_objects": cfg.get("max_objects"), "length": cfg.get("length"),
-                   "container": f"{c['width']}x{c['depth']}x{c['height']}",
-                   "sequence_names": list(run["sequence"]),
-                   "rehearse": run.get("rehearsal", {}).get("enabled", True)}
-    except (KeyError, TypeError) as exc:
-        raise RunDirError(f"run '{args.out}' lacks the settings to resume it: {exc}") from None
-    return argparse.Namespace(**{**vars(args), **resumed})
-
-
-def _open_run(args: argparse.Namespace, meta: dict, executor):
-    """The run writer and, when resuming, the episode state to continue from (the
-    executor's scene restored to it)."""
-    if not getattr(args, "resume", False):
-        return RunWriter(args.out, meta), None
-    writer = RunWriter.resume(args.out)
-    recorded = read_run(args.out).run
-    if recorded.get("bodies") != meta.get("bodies") or \
-            recorded.get("sequence") != meta["sequence"]:
-        raise RunDirError(f"run '{args.out}' was recorded with other objects or bodies: "
-                          f"cannot resume it with this object set")
-    if not writer.steps:
-        return writer, None
-    last = writer.steps[-1]
-    if "episode" not in last:
-        raise RunDirError(f"run '{args.out}' was written by an sdfpack without --resume")
-    arrays = read_run(args.out).step_arrays(len(writer.steps) - 1)
-    start = EpisodeState.from_dict(last["episode"], arrays["heightmap_after"])
-    if executor is not None:
-        executor.restore(arrays)
-    return writer, start
-
-
-def _write_trajectory(writer: RunWriter) -> None:
-    """``trajectory.npz``: every step's trajectory chunk, in order (resumed runs too)."""
-    run = read_run(writer.path)
-    chunks = [run.step_arrays(i) for i in range(len(run.steps))]
-    times = [c["trajectory_time"] for c in chunks if "trajectory_time" in c]
-    frames = [c["trajectory_qpos"] for c in chunks if "trajectory_qpos" in c]
-    if times:
-        atomic_write_npz(writer.path / "trajectory.npz",
-                         {"time": np.concatenate(times), "qpos": np.concatenate(frames)})
 
 
 def _start_live_view(args: argparse.Namespace, console: Console):
@@ -330,85 +274,6 @@ def _linger(app, seconds: float, console: Console) -> None:
         pass
     finally:
         app.stop()
-
-
-def _hulled_objects(args: argparse.Namespace, container: ContainerSpec, names: set[str],
-                    console: Console) -> dict:
-    """Processed objects with collision hulls (CoACD, cached) for the named objects only."""
-    entries, _ = set_entries(args.objects)
-    wanted = [e for e in entries if e.name in names]
-    columns = (TextColumn("[bold]collision hulls"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[name]}"), TimeElapsedColumn())
-    with Progress(*columns, console=console, transient=True) as progress:
-        task = progress.add_task("import", total=len(wanted), name="")
-
-        def done(name: str) -> None:
-            progress.update(task, advance=1, name=name)
-
-        summary = import_entries(wanted, ImportOptions(container=container, decompose=True),
-                                 ObjectCache(), workers=os.cpu_count() or 1, progress=done)
-    for skipped in summary.skipped:
-        console.print(f"[yellow]warning:[/] {skipped.message()}")
-    return summary.objects
-
-
-def _executor(args: argparse.Namespace, container: ContainerSpec, config: PackerConfig,
-              sequence: list[ObjectShape], console: Console):
-    """The twin executor of ``--mode physics|robot`` (None in geometric mode).
-
-    Every arrival that can be executed gets a body: at most ``max_objects`` packed plus K
-    failures plus what waits in the buffer.
-    """
-    if args.mode == "geometric":
-        return None
-    from twin.physics import PhysicsExecutor
-    from twin.robot import RobotExecutor
-
-    count = len(sequence)
-    if args.max_objects is not None:
-        count = min(count, args.max_objects + config.buffer_size + config.capacity)
-    hulled = _hulled_objects(args, container, {s.name for s in sequence[:count]}, console)
-    missing = sorted({s.name for s in sequence[:count]} - set(hulled))
-    if missing:
-        raise InvalidInputError(f"objects without collision hulls: {', '.join(missing[:5])}")
-    objects = [hulled[s.name] for s in sequence[:count]]
-    console.print(f"building the MuJoCo cell with {len(objects)} object bodies ...")
-    cls = RobotExecutor if args.mode == "robot" else PhysicsExecutor
-    return cls(objects, container, rehearsal=_rehearsal(args))
-
-
-def _rehearsal(args: argparse.Namespace):
-    """Rehearsal settings of a twin run (``--no-rehearse`` switches it off)."""
-    from twin.rehearsal import RehearsalParams
-
-    return RehearsalParams(enabled=getattr(args, "rehearse", True))
-
-
-TWIN_CLEARANCE = 0.004
-"""[m] footprint slack of planner shapes in physics and robot modes: placements keep at least
-2 mm from walls and neighbours, which placing with millimetre errors needs."""
-
-
-def _twin_shapes(sequence: list[ObjectShape], executor) -> list[ObjectShape]:
-    """The sequence's shapes re-rasterised with :data:`TWIN_CLEARANCE` from the twin's meshes."""
-    from planner.rasterize import shape_from_mesh
-
-    meshes = {o.name: o.mesh for o in executor.objects}
-    shapes: dict[str, ObjectShape] = {}
-    for s in sequence:
-        if s.name not in shapes:
-            mesh = meshes.get(s.name)
-            shapes[s.name] = s if mesh is None else shape_from_mesh(
-                mesh, s.name, executor.cell.container, [o.yaw for o in s.orientations],
-                metadata=s.metadata, clearance=TWIN_CLEARANCE)
-    return [shapes[s.name] for s in sequence]
-
-
-def _body_records(executor) -> dict:
-    """Which MuJoCo body holds which arrival, and where its free joint lives in qpos."""
-    return {body: {"object": obj.name,
-                   "qposadr": int(executor.model.joint(f"{body}/free").qposadr[0])}
-            for body, obj in zip(executor.bodies, executor.objects, strict=True)}
 
 
 def _drift_summary(executions: list[dict]) -> dict:

@@ -1,0 +1,63 @@
+"""``sdfpack pack --resume``: reopen an unfinished run directory and continue its episode."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from planner.episode import EpisodeState
+from twin.runlog import RunDirError, RunWriter, atomic_write_npz, read_run
+
+
+def resumed_args(args: argparse.Namespace) -> argparse.Namespace:
+    """The options of the unfinished run in ``args.out``: the run's own settings win."""
+    run = read_run(args.out).run
+    if run.get("status") == "finished":
+        raise RunDirError(f"run '{args.out}' already finished: nothing to resume")
+    cfg = run.get("config", {})
+    c = run.get("container", {})
+    try:
+        resumed = {"mode": run["mode"], "objects": run["objects_spec"], "seed": run["seed"],
+                   "method": cfg["method"], "order": cfg["order"], "buffer": cfg["buffer_size"],
+                   "max_objects": cfg.get("max_objects"), "length": cfg.get("length"),
+                   "container": f"{c['width']}x{c['depth']}x{c['height']}",
+                   "sequence_names": list(run["sequence"]),
+                   "rehearse": run.get("rehearsal", {}).get("enabled", True)}
+    except (KeyError, TypeError) as exc:
+        raise RunDirError(f"run '{args.out}' lacks the settings to resume it: {exc}") from None
+    return argparse.Namespace(**{**vars(args), **resumed})
+
+
+def open_run(args: argparse.Namespace, meta: dict, executor):
+    """The run writer and, when resuming, the episode state to continue from (the
+    executor's scene restored to it)."""
+    if not getattr(args, "resume", False):
+        return RunWriter(args.out, meta), None
+    writer = RunWriter.resume(args.out)
+    recorded = read_run(args.out).run
+    if recorded.get("bodies") != meta.get("bodies") or \
+            recorded.get("sequence") != meta["sequence"]:
+        raise RunDirError(f"run '{args.out}' was recorded with other objects or bodies: "
+                          f"cannot resume it with this object set")
+    if not writer.steps:
+        return writer, None
+    last = writer.steps[-1]
+    if "episode" not in last:
+        raise RunDirError(f"run '{args.out}' was written by an sdfpack without --resume")
+    arrays = read_run(args.out).step_arrays(len(writer.steps) - 1)
+    start = EpisodeState.from_dict(last["episode"], arrays["heightmap_after"])
+    if executor is not None:
+        executor.restore(arrays)
+    return writer, start
+
+
+def write_trajectory(writer: RunWriter) -> None:
+    """``trajectory.npz``: every step's trajectory chunk, in order (resumed runs too)."""
+    run = read_run(writer.path)
+    chunks = [run.step_arrays(i) for i in range(len(run.steps))]
+    times = [c["trajectory_time"] for c in chunks if "trajectory_time" in c]
+    frames = [c["trajectory_qpos"] for c in chunks if "trajectory_qpos" in c]
+    if times:
+        atomic_write_npz(writer.path / "trajectory.npz",
+                         {"time": np.concatenate(times), "qpos": np.concatenate(frames)})

@@ -1,0 +1,98 @@
+"""Twin modes of ``sdfpack pack``: the executor, its objects with collision hulls, and the
+planner shapes that go with them."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from objectlib.cache import ObjectCache
+from objectlib.pipeline import import_entries
+from objectlib.records import ImportOptions
+from planner.container import ContainerSpec
+from planner.errors import InvalidInputError
+from planner.packer import PackerConfig
+from planner.shapes import ObjectShape
+from sdfpack.objects import set_entries
+
+
+def hulled_objects(args: argparse.Namespace, container: ContainerSpec, names: set[str],
+                    console: Console) -> dict:
+    """Processed objects with collision hulls (CoACD, cached) for the named objects only."""
+    entries, _ = set_entries(args.objects)
+    wanted = [e for e in entries if e.name in names]
+    columns = (TextColumn("[bold]collision hulls"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[name]}"), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=True) as progress:
+        task = progress.add_task("import", total=len(wanted), name="")
+
+        def done(name: str) -> None:
+            progress.update(task, advance=1, name=name)
+
+        summary = import_entries(wanted, ImportOptions(container=container, decompose=True),
+                                 ObjectCache(), workers=os.cpu_count() or 1, progress=done)
+    for skipped in summary.skipped:
+        console.print(f"[yellow]warning:[/] {skipped.message()}")
+    return summary.objects
+
+
+def twin_executor(args: argparse.Namespace, container: ContainerSpec, config: PackerConfig,
+              sequence: list[ObjectShape], console: Console):
+    """The twin executor of ``--mode physics|robot`` (None in geometric mode).
+
+    Every arrival that can be executed gets a body: at most ``max_objects`` packed plus K
+    failures plus what waits in the buffer.
+    """
+    if args.mode == "geometric":
+        return None
+    from twin.physics import PhysicsExecutor
+    from twin.robot import RobotExecutor
+
+    count = len(sequence)
+    if args.max_objects is not None:
+        count = min(count, args.max_objects + config.buffer_size + config.capacity)
+    hulled = hulled_objects(args, container, {s.name for s in sequence[:count]}, console)
+    missing = sorted({s.name for s in sequence[:count]} - set(hulled))
+    if missing:
+        raise InvalidInputError(f"objects without collision hulls: {', '.join(missing[:5])}")
+    objects = [hulled[s.name] for s in sequence[:count]]
+    console.print(f"building the MuJoCo cell with {len(objects)} object bodies ...")
+    cls = RobotExecutor if args.mode == "robot" else PhysicsExecutor
+    return cls(objects, container, rehearsal=rehearsal_params(args))
+
+
+def rehearsal_params(args: argparse.Namespace):
+    """Rehearsal settings of a twin run (``--no-rehearse`` switches it off)."""
+    from twin.rehearsal import RehearsalParams
+
+    return RehearsalParams(enabled=getattr(args, "rehearse", True))
+
+
+TWIN_CLEARANCE = 0.004
+"""[m] footprint slack of planner shapes in physics and robot modes: placements keep at least
+2 mm from walls and neighbours, which placing with millimetre errors needs."""
+
+
+def twin_shapes(sequence: list[ObjectShape], executor) -> list[ObjectShape]:
+    """The sequence's shapes re-rasterised with :data:`TWIN_CLEARANCE` from the twin's meshes."""
+    from planner.rasterize import shape_from_mesh
+
+    meshes = {o.name: o.mesh for o in executor.objects}
+    shapes: dict[str, ObjectShape] = {}
+    for s in sequence:
+        if s.name not in shapes:
+            mesh = meshes.get(s.name)
+            shapes[s.name] = s if mesh is None else shape_from_mesh(
+                mesh, s.name, executor.cell.container, [o.yaw for o in s.orientations],
+                metadata=s.metadata, clearance=TWIN_CLEARANCE)
+    return [shapes[s.name] for s in sequence]
+
+
+def body_records(executor) -> dict:
+    """Which MuJoCo body holds which arrival, and where its free joint lives in qpos."""
+    return {body: {"object": obj.name,
+                   "qposadr": int(executor.model.joint(f"{body}/free").qposadr[0])}
+            for body, obj in zip(executor.bodies, executor.objects, strict=True)}
