@@ -8,6 +8,8 @@
 * Google Scanned Objects: ``name/model.obj`` or ``name/meshes/model.obj``, with convex parts
   in ``name/collision/`` (or ``name/meshes/collision/``) used as collision hulls.
 * Flat: every mesh file of the folder, named after its stem.
+* Nested sets: a sub-folder with its own ``manifest.json`` adds that manifest's objects (so
+  a folder of object sets, such as ``shared/objects`` with ``ycb/``, imports as one set).
 """
 
 from __future__ import annotations
@@ -50,19 +52,24 @@ def discover(folder: Path) -> tuple[list[SourceEntry], list[SkippedObject]]:
     entries: dict[str, SourceEntry] = {}
     skipped: list[SkippedObject] = []
     for path in sorted(folder.iterdir()):
-        entry = _flat(path) if path.is_file() else _nested(path) if path.is_dir() else None
-        if entry is None:
-            continue
-        if entry.name in entries:
-            skipped.append(SkippedObject(entry.name, entry.source, (
-                f"'{entries[entry.name].source}' and '{entry.source}' both define object "
-                f"'{entry.name}'")))
-            continue
-        entries[entry.name] = entry
+        if path.is_dir() and (path / "manifest.json").is_file():
+            found, bad = _manifest(path)
+            skipped.extend(bad)
+        else:
+            entry = _flat(path) if path.is_file() else _nested(path) if path.is_dir() else None
+            found = [entry] if entry is not None else []
+        for entry in found:
+            if entry.name in entries:
+                skipped.append(SkippedObject(entry.name, entry.source, (
+                    f"'{entries[entry.name].source}' and '{entry.source}' both define object "
+                    f"'{entry.name}'")))
+                continue
+            entries[entry.name] = entry
     if not entries and not skipped:
         raise InvalidInputError(
             f"object folder '{folder}' has no manifest.json and no "
-            f"{'/'.join(MESH_SUFFIXES)} file (flat, YCB or Google Scanned Objects layout)"
+            f"{'/'.join(MESH_SUFFIXES)} file (flat, YCB, Google Scanned Objects or nested "
+            "sets with their own manifest.json)"
         )
     return list(entries.values()), skipped
 

@@ -1,8 +1,9 @@
 """The import pipeline: source entry -> :class:`ProcessedObject`, cached, in parallel.
 
 Per object: read, unit check, repair, resting pose and suction point, visual mesh, collision
-hulls (GSO ``collision/`` parts or CoACD), mass, planner shape. Any failure skips that object
-with its reason; the others still import. Nothing is written for a failed object.
+hulls (GSO ``collision/`` parts or :func:`objectlib.decompose.decompose`), mass, planner
+shape (rasterised from the hulls, see :mod:`objectlib.hullshape`). Any failure skips that
+object with its reason; the others still import. Nothing is written for a failed object.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from objectlib.cache import ObjectCache, cache_key
+from objectlib.hullshape import object_shape
 from objectlib.layouts import discover
 from objectlib.meshio import array_hash, file_hash, read_arrays, unit_scale
 from objectlib.pose import choose_pose
@@ -86,7 +88,7 @@ def _hulls(entry: SourceEntry, mesh: TriangleMesh, transform: np.ndarray, scale:
                 hulls.append(hull)
         if hulls:
             return tuple(hulls)
-        notes.append(f"collision parts of '{entry.name}' are degenerate; using CoACD")
+        notes.append(f"collision parts of '{entry.name}' are degenerate; decomposing the mesh")
     if not options.decompose:
         return ()
     with pywarnings.catch_warnings(record=True) as caught:
@@ -97,8 +99,19 @@ def _hulls(entry: SourceEntry, mesh: TriangleMesh, transform: np.ndarray, scale:
             whole = convex_hull(mesh.vertices)
             notes.append(f"convex decomposition failed ({exc}); using the convex hull")
             hulls = (whole,) if whole is not None else ()
-    notes.extend(str(w.message) for w in caught)
+    notes.extend(f"'{entry.name}': {w.message}" for w in caught)
     return tuple(hulls)
+
+
+def _density_and_mass(entry: SourceEntry, options: ImportOptions, volume: float
+                      ) -> tuple[float, float]:
+    """Density [kg/m^3] and mass [kg]: global option, else manifest mass, else density."""
+    if options.density is not None:
+        return float(options.density), volume * float(options.density)
+    if entry.mass is not None:
+        return entry.mass / volume, entry.mass
+    density = entry.density if entry.density is not None else DEFAULT_DENSITY
+    return density, volume * density
 
 
 def process_entry(entry: SourceEntry, options: ImportOptions, digest: str = ""
@@ -108,8 +121,6 @@ def process_entry(entry: SourceEntry, options: ImportOptions, digest: str = ""
     Raises:
         planner.errors.InvalidInputError: the object cannot be used (message says why).
     """
-    from planner.rasterize import shape_from_mesh
-
     what = f"'{entry.name}'"
     if entry.mesh is not None:
         vertices, faces = entry.mesh.vertices, entry.mesh.faces
@@ -119,28 +130,26 @@ def process_entry(entry: SourceEntry, options: ImportOptions, digest: str = ""
     notes = [note] if note else []
     mesh, repaired = repair(vertices * scale, faces, what, options.voxel_close)
     notes.extend(repaired)
-    pose = choose_pose(mesh, options.container, entry.upright, options.suction_radius, what)
+    pose = choose_pose(mesh, options.container, entry.upright, options.suction_radius,
+                       options.tool_radius, what)
     notes.extend(pose.warnings)
     visual, note = simplify(pose.mesh, options.face_budget)
     notes.extend([note] if note else [])
     hulls = _hulls(entry, pose.mesh, pose.transform, scale, options, notes)
     volume = pose.mesh.volume
-    if options.density is not None:
-        density = float(options.density)
-    elif entry.mass is not None:
-        density = entry.mass / volume
-    else:
-        density = entry.density if entry.density is not None else DEFAULT_DENSITY
-    mass = volume * density if options.density is not None or entry.mass is None else entry.mass
+    density, mass = _density_and_mass(entry, options, volume)
     if not 1.0 <= density <= 25_000.0:
         notes.append(f"{what}: implausible density {density:.4g} kg/m^3 (mass / volume)")
     color = entry.color_rgb or _color(entry.name)
     meta = {**entry.metadata, "color_rgb": color, "density": density, "mass": mass,
-            "source": entry.source}
+            "source": entry.source, "rolls": pose.rolls,
+            "tilt_rise_mm": round(pose.tilt_rise * 1000.0, 3)}
+    if hulls:
+        meta["hulls"] = len(hulls)
+        meta["hull_volume_ratio"] = round(sum(h.volume for h in hulls) / volume, 4)
     if entry.path is not None:
         meta["source_file"] = str(entry.path)
-    shape = shape_from_mesh(pose.mesh, entry.name, options.container, options.yaws,
-                            metadata=meta)
+    shape = object_shape(entry.name, pose.mesh, hulls, options.container, options.yaws, meta)
     return ProcessedObject(
         name=entry.name, source=entry.source, source_hash=digest, scale=scale,
         transform=pose.transform, mesh=pose.mesh, visual=visual, hulls=hulls, volume=volume,

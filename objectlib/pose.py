@@ -1,16 +1,36 @@
 """Upright resting pose and suction point of an object.
 
-The pose is one of trimesh's stable poses. The file's own orientation is kept when it is
-itself a stable pose and scores at least half of the best other pose; the score is
-``probability x exp(-distance of the flat spot from the centre of mass / (size / 4))`` (x 0.05
-without a flat spot). Poses that do not fit the container are not considered; a new pose is
-turned about z so its footprint rectangle is axis-aligned.
+The pose is one of trimesh's stable poses (a facet of the convex hull the centre of mass
+projects into), scored by what a packing robot needs::
+
+    score = probability x suction x opening x compactness x steadiness (x FILE_POSE_BONUS)
+
+* probability: trimesh's quasi-static probability of landing on that facet.
+* suction: ``exp(-d / (size / 4))`` for a reachable flat suction spot at xy distance ``d``
+  from the centre of mass, 0.05 without one (see :func:`_flat_spot`).
+* opening: ``exp(-trapped / TRAPPED_SCALE)`` with ``trapped`` the cavity volume under the
+  object that its own convex hull closes off from below (between the hull's and the
+  object's bottom surfaces), as a fraction of the bounding box: a bowl, mug or cup upside
+  down traps its whole inside, so it keeps its opening up.
+* compactness: ``(V_min / V) ** COMPACT_POWER`` with ``V`` the volume under the top surface
+  (the space the object takes from a top-down packer) and ``V_min`` the smallest over the
+  candidate poses: a can stands (lying, the space beside its round side is lost), an open
+  vessel is not laid on its side.
+* steadiness: ``min(1, rise / STEADY_RISE)`` (at least 0.01), with ``rise`` how much the
+  centre of mass must climb to tilt the object by :data:`TILT_ANGLE` in its easiest
+  direction (:func:`tilt_rise`): a pose that rolls away at a nudge is a poor place to put it.
+
+The file's own orientation gets :data:`FILE_POSE_BONUS` when it is a stable pose (authored
+poses are kept unless another is clearly better). Poses that do not fit the container are
+skipped; a new pose is turned about z so its footprint rectangle is axis-aligned. An object
+whose chosen pose rises less than :data:`ROLL_RISE` rolls (a ball, most fruit, a can on its
+side): the packer is told through :attr:`Pose.rolls`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -22,16 +42,35 @@ from planner.rasterize import ray_heights  # the planner's vectorised ray caster
 FLAT_TOLERANCE = 0.002
 """Largest height spread [m] over the suction disc that still counts as flat."""
 
-MAX_SPOT_DEPTH = 0.015
-"""A suction spot lies at most this far [m] (or a quarter of the height) below the top, so
-the cup need not reach into a bowl or mug."""
+REACH_TOLERANCE = 0.005
+"""How far [m] the surface may rise above the suction spot within the suction cup's radius
+(the bellows give that much; a wall within the cup's reach blocks it)."""
 
 FILE_POSE_BONUS = 2.0
-"""Score factor of the file's own orientation when it is stable (authored poses are kept
-unless another pose is clearly better)."""
+"""Score factor of the file's own orientation when it is stable."""
+
+TRAPPED_SCALE = 0.05
+"""Trapped cavity fraction of the bounding box that divides a pose's score by e (YCB: a
+soup can standing on its recessed bottom traps 0.03, the small cup upside down 0.39, the bowl
+upside down 0.49)."""
+
+COMPACT_POWER = 4.0
+"""Exponent of the compactness factor (a pose with 20 % more volume under its top scores
+about half)."""
+
+TILT_ANGLE = math.radians(10.0)
+"""Tilt [rad] of the steadiness test (see :func:`tilt_rise`)."""
+
+STEADY_RISE = 0.002
+"""Rise [m] of the centre of mass under :data:`TILT_ANGLE` from which a pose counts as fully
+steady (YCB: the soup can standing rises 4.1 mm, boxes lying flat 5-13 mm, balls < 0.5 mm)."""
+
+ROLL_RISE = 0.0005
+"""An object whose chosen pose rises less than this [m] under :data:`TILT_ANGLE` rolls."""
 
 _MAX_POSES = 8
 _UP_COS = math.cos(math.radians(3.0))
+_TILT_DIRECTIONS = 16
 
 
 @dataclass(frozen=True)
@@ -43,14 +82,36 @@ class Pose:
         mesh: the mesh in the object frame.
         suction_point: ``float64[3]`` suction contact in the object frame [m].
         approach: ``float64[3]`` unit approach direction (down into the object).
-        warnings: notes (no flat suction spot, pose changed from the file's).
+        tilt_rise: rise [m] of the centre of mass when tilted by :data:`TILT_ANGLE` in
+            the easiest direction (see :func:`tilt_rise`).
+        warnings: notes (no flat suction spot, the object rolls).
     """
 
     transform: np.ndarray
     mesh: TriangleMesh
     suction_point: np.ndarray
     approach: np.ndarray
+    tilt_rise: float
     warnings: tuple[str, ...] = ()
+
+    @property
+    def rolls(self) -> bool:
+        """True if the pose rises less than :data:`ROLL_RISE` when tilted (round objects)."""
+        return self.tilt_rise < ROLL_RISE
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """One stable pose, measured."""
+
+    transform: np.ndarray
+    mesh: TriangleMesh
+    probability: float
+    from_file: bool
+    spot: tuple[np.ndarray, float] | None
+    volume_under_top: float
+    trapped: float
+    tilt_rise: float
 
 
 def top_heights(mesh: TriangleMesh, xy: np.ndarray) -> np.ndarray:
@@ -75,32 +136,102 @@ def top_heights(mesh: TriangleMesh, xy: np.ndarray) -> np.ndarray:
     return out
 
 
-def flat_spot(mesh: TriangleMesh, radius: float) -> tuple[np.ndarray, float] | None:
-    """The flat top spot nearest the centre of mass, as (point, xy distance to the COM)."""
-    from scipy import ndimage
+@dataclass(frozen=True)
+class _TopGrid:
+    """Top and bottom heights of a posed mesh on a fine xy grid (``-inf``/``+inf`` off it)."""
 
+    top: np.ndarray
+    bottom: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    step: float
+
+    def heights_of(self, mesh: TriangleMesh) -> tuple[np.ndarray, np.ndarray]:
+        """Top and bottom heights of another mesh (same frame) on this grid."""
+        lo = np.array([self.x[0, 0], self.y[0, 0], 0.0]) - [self.step / 2, self.step / 2, 0.0]
+        return ray_heights(mesh.vertices - lo, mesh.faces, self.top.shape, self.step)
+
+
+def _top_grid(mesh: TriangleMesh, radius: float) -> _TopGrid:
     lo, hi = mesh.bounds
     step = max(radius / 2.0, float((hi - lo)[:2].max()) / 80.0)
     size = (max(1, math.ceil((hi[0] - lo[0]) / step)), max(1, math.ceil((hi[1] - lo[1]) / step)))
-    heights, _ = ray_heights(mesh.vertices - [lo[0], lo[1], 0.0], mesh.faces, size, step)
-    gx, gy = np.meshgrid(lo[0] + (np.arange(size[0]) + 0.5) * step,
-                         lo[1] + (np.arange(size[1]) + 0.5) * step, indexing="ij")
+    top, bottom = ray_heights(mesh.vertices - [lo[0], lo[1], 0.0], mesh.faces, size, step)
+    x, y = np.meshgrid(lo[0] + (np.arange(size[0]) + 0.5) * step,
+                       lo[1] + (np.arange(size[1]) + 0.5) * step, indexing="ij")
+    return _TopGrid(top, bottom, x, y, step)
+
+
+def _trapped(mesh: TriangleMesh, grid: _TopGrid) -> float:
+    """Cavity volume under the mesh closed off by its convex hull, over the bounding box."""
+    from objectlib.decompose import convex_hull
+
+    hull = convex_hull(mesh.vertices)
+    if hull is None:
+        return 0.0
+    _, hull_bottom = grid.heights_of(hull)
+    both = np.isfinite(grid.bottom) & np.isfinite(hull_bottom)
+    gap = np.clip(grid.bottom[both] - hull_bottom[both], 0.0, None)
+    return float(gap.sum()) * grid.step**2 / float(np.prod(np.maximum(mesh.extents, 1e-9)))
+
+
+def _disc(radius: float, step: float) -> np.ndarray:
     k = max(1, round(radius / step))
     ii, jj = np.mgrid[-k:k + 1, -k:k + 1]
-    disc = ii**2 + jj**2 <= k * k + 0.5
+    return ii**2 + jj**2 <= k * k + 0.5
+
+
+def _flat_spot(mesh: TriangleMesh, grid: _TopGrid, radius: float, tool_radius: float
+               ) -> tuple[np.ndarray, float] | None:
+    """The reachable flat top spot nearest the centre of mass, as (point, xy distance).
+
+    A spot is flat if the top surface varies by at most :data:`FLAT_TOLERANCE` over the
+    suction disc of ``radius`` [m], and reachable if nothing within ``tool_radius`` [m] (the
+    suction cup) rises more than :data:`REACH_TOLERANCE` above it, so the cup can come
+    straight down onto it, also into an open bowl or mug wide enough for it.
+    """
+    from scipy import ndimage
+
+    heights = grid.top
     covered = np.isfinite(heights)
     filled = np.where(covered, heights, -1e3)
+    disc = _disc(radius, grid.step)
     spread = ndimage.maximum_filter(filled, footprint=disc, mode="constant", cval=-1e3) - \
         ndimage.minimum_filter(filled, footprint=disc, mode="constant", cval=-1e3)
-    top = float(heights[covered].max()) if covered.any() else 0.0
-    reach = max(MAX_SPOT_DEPTH, 0.25 * top)
-    ok = covered & (spread <= FLAT_TOLERANCE) & (heights >= top - reach)
+    above = ndimage.maximum_filter(filled, footprint=_disc(max(tool_radius, radius), grid.step),
+                                   mode="constant", cval=-1e3) - filled
+    ok = covered & (spread <= FLAT_TOLERANCE) & (above <= REACH_TOLERANCE)
     if not ok.any():
         return None
     com = mesh.centroid
-    dist = np.hypot(gx - com[0], gy - com[1])
+    dist = np.hypot(grid.x - com[0], grid.y - com[1])
     best = np.unravel_index(np.argmin(np.where(ok, dist, np.inf)), dist.shape)
-    return np.array([gx[best], gy[best], heights[best]]), float(dist[best])
+    return np.array([grid.x[best], grid.y[best], heights[best]]), float(dist[best])
+
+
+def tilt_rise(mesh: TriangleMesh, angle: float = TILT_ANGLE) -> float:
+    """Smallest rise [m] of the centre of mass when the resting mesh is tilted by ``angle``.
+
+    The mesh is turned by ``angle`` [rad] about horizontal axes in :data:`_TILT_DIRECTIONS`
+    directions and set back on the floor (its lowest hull point at the floor again); the
+    rise is how much higher its centre of mass then is. A box lying flat rises several
+    millimetres (it falls back), a ball or a can on its side does not rise at all (it rolls).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        points = mesh.vertices[ConvexHull(mesh.vertices).vertices] - mesh.centroid
+    except (QhullError, ValueError):
+        return 0.0
+    rest = -float(points[:, 2].min())
+    c, s = math.cos(angle), math.sin(angle)
+    rises = []
+    for phi in np.linspace(0.0, 2.0 * math.pi, _TILT_DIRECTIONS, endpoint=False):
+        ax, ay = math.cos(phi), math.sin(phi)
+        # z row of the rotation by `angle` about the horizontal axis (ax, ay, 0)
+        z_row = np.array([-ay * s, ax * s, c])
+        rises.append(-float((points @ z_row).min()) - rest)
+    return min(rises)
 
 
 def _normalize(mesh: TriangleMesh, rotation: np.ndarray) -> tuple[TriangleMesh, np.ndarray]:
@@ -132,8 +263,47 @@ def _fits(mesh: TriangleMesh, container: ContainerSpec) -> bool:
     return ext[2] <= container.height + 1e-9 and cells[0] <= room[0] and cells[1] <= room[1]
 
 
+def _rotations(mesh: TriangleMesh, upright: object) -> list[tuple[np.ndarray, float, bool]]:
+    """(rotation, probability, is the file's orientation) of each candidate pose."""
+    import trimesh
+
+    if upright is not None:
+        rotation = np.eye(3) if isinstance(upright, str) else np.asarray(upright, np.float64)
+        return [(rotation, 1.0, True)]
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    poses, probs = trimesh.poses.compute_stable_poses(tm, n_samples=1)
+    out: list[tuple[np.ndarray, float, bool]] = []
+    for i in np.argsort(-np.asarray(probs))[:_MAX_POSES]:
+        rot = np.asarray(poses[i])[:3, :3]
+        if rot[2] @ np.array([0.0, 0.0, 1.0]) >= _UP_COS:
+            out.insert(0, (np.eye(3), float(probs[i]), True))
+        else:
+            out.append((_yaw_aligned(mesh, rot), float(probs[i]), False))
+    return out or [(np.eye(3), 1.0, True)]
+
+
+def _measure(mesh: TriangleMesh, rotation: np.ndarray, probability: float, from_file: bool,
+             radius: float, tool_radius: float) -> _Candidate:
+    posed, transform = _normalize(mesh, rotation)
+    grid = _top_grid(posed, radius)
+    under_top = float(np.where(np.isfinite(grid.top), grid.top, 0.0).sum()) * grid.step**2
+    return _Candidate(transform, posed, probability, from_file,
+                      _flat_spot(posed, grid, radius, tool_radius), under_top,
+                      _trapped(posed, grid), tilt_rise(posed))
+
+
+def _score(c: _Candidate, least_under_top: float) -> float:
+    size = max(float(c.mesh.extents[:2].min()), 1e-6)
+    suction = math.exp(-c.spot[1] / (0.25 * size)) if c.spot else 0.05
+    opening = math.exp(-c.trapped / TRAPPED_SCALE)
+    compact = (least_under_top / max(c.volume_under_top, 1e-12)) ** COMPACT_POWER
+    steady = min(1.0, max(0.01, c.tilt_rise / STEADY_RISE))
+    bonus = FILE_POSE_BONUS if c.from_file else 1.0
+    return c.probability * suction * opening * compact * steady * bonus
+
+
 def choose_pose(mesh: TriangleMesh, container: ContainerSpec, upright: object,
-                radius: float, what: str) -> Pose:
+                radius: float, tool_radius: float, what: str) -> Pose:
     """Picks the resting pose and suction point (see the module docstring).
 
     Args:
@@ -141,62 +311,36 @@ def choose_pose(mesh: TriangleMesh, container: ContainerSpec, upright: object,
         container: the container the object must fit.
         upright: ``'as_is'``, a ``float[3, 3]`` rotation, or ``None`` to choose a stable pose.
         radius: suction disc radius [m].
+        tool_radius: suction cup radius [m] that must find room above the spot.
         what: object label for messages.
 
     Raises:
         InvalidInputError: the object fits the container in no stable pose.
     """
-    import trimesh
-
-    notes: list[str] = []
-    if upright is not None:
-        rotation = np.eye(3) if isinstance(upright, str) else np.asarray(upright, np.float64)
-        candidates = [(rotation, 1.0, True)]
-    else:
-        tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-        poses, probs = trimesh.poses.compute_stable_poses(tm, n_samples=1)
-        order = np.argsort(-np.asarray(probs))[:_MAX_POSES]
-        candidates = []
-        for i in order:
-            rot = np.asarray(poses[i])[:3, :3]
-            if rot[2] @ np.array([0.0, 0.0, 1.0]) >= _UP_COS:
-                candidates.insert(0, (np.eye(3), float(probs[i]), True))
-            else:
-                candidates.append((_yaw_aligned(mesh, rot), float(probs[i]), False))
-        if not candidates:
-            candidates = [(np.eye(3), 1.0, True)]
-    best: tuple[float, Pose, bool] | None = None
-    smallest = None
-    for rotation, prob, keep in candidates:
-        posed, transform = _normalize(mesh, rotation)
-        if smallest is None or posed.extents.prod() < smallest.prod():
-            smallest = posed.extents
-        if not _fits(posed, container) and upright is None:
-            continue
-        spot = flat_spot(posed, radius)
-        size = max(float(posed.extents[:2].min()), 1e-6)
-        score = prob * (math.exp(-spot[1] / (0.25 * size)) if spot else 0.05)
-        if keep:
-            score *= FILE_POSE_BONUS
-        if best is None or score > best[0]:
-            if spot is None:
-                com = posed.centroid
-                top = top_heights(posed, com[None, :2])[0]
-                point = np.array([com[0], com[1], top if np.isfinite(top) else posed.extents[2]])
-            else:
-                point = spot[0]
-            best = (score, Pose(transform, posed, point, np.array([0.0, 0.0, -1.0])),
-                    spot is not None)
-    if best is None:
-        e = smallest if smallest is not None else mesh.extents
+    measured = [_measure(mesh, rotation, prob, from_file, radius, tool_radius)
+                for rotation, prob, from_file in _rotations(mesh, upright)]
+    fitting = [c for c in measured if upright is not None or _fits(c.mesh, container)]
+    if not fitting:
+        e = min((c.mesh.extents for c in measured), key=lambda x: float(np.prod(x)))
         raise InvalidInputError(
             f"{what}: does not fit the {container.width:g} x {container.depth:g} x "
             f"{container.height:g} m container in any stable pose "
             f"(most compact: {e[0]:.3f} x {e[1]:.3f} x {e[2]:.3f} m)"
         )
-    pose = best[1]
-    if not best[2]:
-        notes.append(f"{what}: no flat {radius * 1000:.0f} mm suction spot on top; "
+    least = min(c.volume_under_top for c in fitting)
+    best = max(fitting, key=lambda c: _score(c, least))
+    notes = []
+    if best.spot is None:
+        com = best.mesh.centroid
+        top = top_heights(best.mesh, com[None, :2])[0]
+        point = np.array([com[0], com[1], top if np.isfinite(top) else best.mesh.extents[2]])
+        notes.append(f"{what}: no reachable flat {radius * 1000:.0f} mm suction spot on top; "
                      "suction point is the top above the centre of mass")
-    return Pose(pose.transform, pose.mesh, pose.suction_point, pose.approach, tuple(notes))
-
+    else:
+        point = best.spot[0]
+    pose = Pose(best.transform, best.mesh, point, np.array([0.0, 0.0, -1.0]), best.tilt_rise)
+    if pose.rolls:
+        notes.append(f"{what}: rolls (its centre of mass rises only "
+                     f"{best.tilt_rise * 1000:.2f} mm when tilted by "
+                     f"{math.degrees(TILT_ANGLE):.0f} deg)")
+    return replace(pose, warnings=tuple(notes))

@@ -14,7 +14,7 @@ from planner.errors import InvalidInputError, PlannerError
 from planner.meshgen import TriangleMesh
 from planner.shapes import DEFAULT_YAWS, ObjectShape
 
-PIPELINE_VERSION = "objectlib-1"
+PIPELINE_VERSION = "objectlib-2"
 """Bumped whenever processing changes its output; part of every cache key."""
 
 SCALE_MODES: tuple[str, ...] = ("auto", "m", "cm", "mm")
@@ -24,8 +24,8 @@ DEFAULT_DENSITY = 500.0
 """Density [kg/m^3] of an object whose source gives neither density nor mass."""
 
 
-class ObjectError(PlannerError):
-    """One object cannot be imported; the message names the object, its file and the reason."""
+class DecompositionError(PlannerError):
+    """The convex decomposition crashed, timed out or returned no usable convex part."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +93,8 @@ class ImportOptions:
         decomposition: ``objectlib.decompose.DecompositionParams`` or ``None`` for defaults.
         voxel_close: voxel-close meshes that cannot be repaired (else reject them).
         suction_radius: radius [m] of the flat disc a suction cup needs.
+        tool_radius: radius [m] of the suction cup (``scenes/suction_tool.xml``: 21 mm);
+            nothing may rise above the suction spot within it.
     """
 
     container: ContainerSpec = field(default_factory=ContainerSpec)
@@ -104,6 +106,7 @@ class ImportOptions:
     decomposition: Any = None
     voxel_close: bool = True
     suction_radius: float = 0.01
+    tool_radius: float = 0.021
 
     def __post_init__(self) -> None:
         if self.scale not in SCALE_MODES:
@@ -118,6 +121,11 @@ class ImportOptions:
             )
         if not isinstance(self.face_budget, int) or self.face_budget < 12:
             raise InvalidInputError(f"face budget must be an integer >= 12, got {self.face_budget}")
+        for name in ("suction_radius", "tool_radius"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not 0.001 <= value <= 0.1:
+                raise InvalidInputError(f"{name} must be in [0.001, 0.1] m, got {value!r}")
         if not self.yaws or not all(math.isfinite(float(y)) for y in self.yaws):
             raise InvalidInputError(f"yaws must be finite radians, got {self.yaws!r}")
         object.__setattr__(self, "yaws", tuple(float(y) for y in self.yaws))
@@ -139,6 +147,7 @@ class ImportOptions:
             "yaws": [round(y, 12) for y in self.yaws], "scale": self.scale,
             "density": self.density, "face_budget": self.face_budget,
             "voxel_close": self.voxel_close, "suction_radius": self.suction_radius,
+            "tool_radius": self.tool_radius,
             "decompose": self.decompose,
         }
         if self.decompose:
@@ -165,7 +174,9 @@ class ProcessedObject:
         suction_point: ``float64[3]`` suction contact on the top surface [m].
         approach: ``float64[3]`` unit approach direction, pointing down into the object.
         color_rgb: display colour.
-        shape: planner shape for the import's container grid.
+        shape: planner shape for the import's container grid, rasterised from the hulls
+            (from ``mesh`` if there are none); its metadata says whether the object
+            ``rolls`` (see :mod:`objectlib.pose`).
         warnings: non-fatal problems found while processing.
     """
 
@@ -187,19 +198,23 @@ class ProcessedObject:
     shape: ObjectShape | None
     warnings: tuple[str, ...] = ()
 
-    def planner_shape(self, container: ContainerSpec, yaws: tuple[float, ...] = DEFAULT_YAWS
-                      ) -> ObjectShape:
-        """The stored shape if it matches ``container``'s grid, else one rebuilt from ``mesh``."""
-        from planner.rasterize import shape_from_mesh
+    def planner_shape(self, container: ContainerSpec, yaws: tuple[float, ...] = DEFAULT_YAWS,
+                      clearance: float = 0.0) -> ObjectShape:
+        """The planner shape for ``container``'s grid, ``yaws`` and footprint ``clearance``.
+
+        The stored shape if it matches, else one rasterised again from the collision hulls
+        (from ``mesh`` if there are none), see :mod:`objectlib.hullshape`.
+        """
+        from objectlib.hullshape import object_shape
 
         s = self.shape
-        if s is not None and abs(s.cell_xy - container.cell_xy) < 1e-12 and \
-                abs(s.cell_z - container.cell_z) < 1e-12 and \
+        if s is not None and clearance == 0.0 and abs(s.cell_xy - container.cell_xy) < 1e-12 \
+                and abs(s.cell_z - container.cell_z) < 1e-12 and \
                 [o.yaw for o in s.orientations] == [float(y) for y in yaws]:
             s.check_fits(container)
             return s
         meta = dict(s.metadata) if s is not None else {}
-        return shape_from_mesh(self.mesh, self.name, container, yaws, metadata=meta)
+        return object_shape(self.name, self.mesh, self.hulls, container, yaws, meta, clearance)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from objectlib.cache import ObjectCache
+from objectlib.decompose import METHODS, DecompositionParams
 from objectlib.pipeline import import_entries
 from objectlib.records import SCALE_MODES, ImportOptions, ProcessedObject
 from planner.container import ContainerSpec
@@ -30,6 +31,10 @@ def add_objects_arguments(parser: argparse.ArgumentParser) -> None:
     imp.add_argument("--container", default="0.32x0.32x0.30", help="inner size WxDxH in metres")
     imp.add_argument("--face-budget", type=int, default=2000, help="faces of the visual mesh")
     imp.add_argument("--no-hulls", action="store_true", help="skip the convex decomposition")
+    imp.add_argument("--decomposer", default="planes", choices=METHODS,
+                     help="convex decomposition: volume-driven plane cuts or CoACD")
+    imp.add_argument("--max-hulls", type=int, default=DecompositionParams().max_hulls,
+                     help="most collision hulls per object")
     imp.add_argument("--workers", type=int, default=2, help="processes for uncached objects")
     for p in (imp, sub.add_parser("list", help="list the last imported objects"),
               show := sub.add_parser("show", help="write a PNG of one object")):
@@ -60,7 +65,9 @@ def _import(args: argparse.Namespace, cache: ObjectCache, console: Console) -> i
         raise InvalidInputError(f"--workers must be >= 1, got {args.workers}")
     options = ImportOptions(container=ContainerSpec.parse(args.container), scale=args.scale,
                             density=args.density, face_budget=args.face_budget,
-                            decompose=not args.no_hulls)
+                            decompose=not args.no_hulls,
+                            decomposition=DecompositionParams(method=args.decomposer,
+                                                              max_hulls=args.max_hulls))
     entries, skipped = set_entries(args.source)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn())
@@ -86,15 +93,19 @@ def _list(cache: ObjectCache, console: Console) -> int:
     if not index:
         console.print(f"no imported objects in {cache.root} (run 'sdfpack objects import')")
         return 1
-    table = Table("name", "size [cm]", "volume [cm^3]", "mass [g]", "hulls", "warnings")
+    table = Table("name", "size [cm]", "volume [cm^3]", "mass [g]", "hulls", "hull volume",
+                  "rolls", "warnings")
     for name, key in index.items():
         meta = cache.load_meta(key)
         if meta is None:
-            table.add_row(name, "-", "-", "-", "-", "cache entry missing")
+            table.add_row(name, "-", "-", "-", "-", "-", "-", "cache entry missing")
             continue
         size = " x ".join(f"{e * 100:.1f}" for e in meta["extents"])
+        shape_meta = (meta.get("shape") or {}).get("metadata", {})
+        ratio = shape_meta.get("hull_volume_ratio")
         table.add_row(name, size, f"{meta['volume'] * 1e6:.1f}", f"{meta['mass'] * 1e3:.0f}",
-                      str(meta["hulls"]), "; ".join(meta["warnings"]))
+                      str(meta["hulls"]), f"x{ratio:.3f}" if ratio is not None else "-",
+                      "yes" if shape_meta.get("rolls") else "no", "; ".join(meta["warnings"]))
     console.print(table)
     return 0
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from dataclasses import replace
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -77,17 +78,21 @@ TWIN_CLEARANCE = 0.004
 
 
 def twin_shapes(sequence: list[ObjectShape], executor) -> list[ObjectShape]:
-    """The sequence's shapes re-rasterised with :data:`TWIN_CLEARANCE` from the twin's meshes."""
-    from planner.rasterize import shape_from_mesh
-
-    meshes = {o.name: o.mesh for o in executor.objects}
+    """The sequence's shapes rasterised again from the twin's collision hulls with
+    :data:`TWIN_CLEARANCE`: in physics and robot modes the planner plans with the geometry
+    the simulation collides with."""
+    objects = {o.name: o for o in executor.objects}
     shapes: dict[str, ObjectShape] = {}
     for s in sequence:
         if s.name not in shapes:
-            mesh = meshes.get(s.name)
-            shapes[s.name] = s if mesh is None else shape_from_mesh(
-                mesh, s.name, executor.cell.container, [o.yaw for o in s.orientations],
-                metadata=s.metadata, clearance=TWIN_CLEARANCE)
+            obj = objects.get(s.name)
+            if obj is None:
+                shapes[s.name] = s
+                continue
+            shape = obj.planner_shape(executor.cell.container,
+                                      tuple(o.yaw for o in s.orientations),
+                                      clearance=TWIN_CLEARANCE)
+            shapes[s.name] = replace(shape, metadata={**shape.metadata, **s.metadata})
     return [shapes[s.name] for s in sequence]
 
 

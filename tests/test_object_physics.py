@@ -1,5 +1,11 @@
 """Physical sanity of processed objects, measured in MuJoCo: each one dropped alone on a flat
-floor in its chosen upright pose comes to rest within 5 mm and 5 degrees of that pose."""
+floor in its chosen upright pose comes to rest within 5 mm and 5 degrees of that pose.
+
+Round objects are held to the same bound: their pose is the steadiest facet of the scan's
+hull (:func:`objectlib.pose.tilt_rise`), where they do come to rest when set down. They are
+also flagged ``rolls`` (balls, most fruit, tools with round handles) because a nudge rolls
+them away; the shared-set test checks that flag, so the packer can be told.
+"""
 
 from __future__ import annotations
 
@@ -43,6 +49,12 @@ def test_every_shared_object_rests_in_its_chosen_pose() -> None:
                              options=ImportOptions(decompose=True), workers=2)
     assert not loaded.skipped
     _assert_rests_upright(loaded.objects)
+    rolls = {n for n, o in loaded.objects.items() if o.shape.metadata["rolls"]}
+    balls = {"053_mini_soccer_ball", "054_softball", "055_baseball", "056_tennis_ball",
+             "057_racquetball", "058_golf_ball"}
+    boxes = {"003_cracker_box", "004_sugar_box", "008_pudding_box", "009_gelatin_box",
+             "036_wood_block", "061_foam_brick", "077_rubiks_cube"}
+    assert balls <= rolls and not boxes & rolls, sorted(rolls)
 
 
 @pytest.mark.slow

@@ -18,12 +18,14 @@ from objectlib.cache import ObjectCache
 from objectlib.layouts import discover
 from objectlib.pipeline import builtin_entries, import_entries, import_folder
 from objectlib.records import ImportOptions, ImportSummary
-from planner.catalog import builtin_shapes
+from planner.catalog import builtin_catalog, builtin_shapes
 from planner.container import ContainerSpec
+from planner.errors import InvalidInputError
 from planner.meshgen import extrude
 from sdfpack.objects_cli import add_objects_arguments, run_objects
 
-YCB = Path("/work/shared/objects/ycb")
+SHARED = Path("/work/shared/objects")
+YCB = SHARED / "ycb"
 FAST = ImportOptions(decompose=False)
 
 
@@ -78,6 +80,17 @@ def test_gso_layout_uses_collision_parts(tmp_path: Path) -> None:
     assert len(obj.hulls) == 2
     assert sum(h.volume for h in obj.hulls) == pytest.approx(obj.volume, rel=1e-3)
     assert min(h.vertices[:, 2].min() for h in obj.hulls) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_folder_of_sets_with_their_own_manifests(tmp_path: Path) -> None:
+    for sub in ("set_a", "set_b"):
+        _box(tmp_path / "in" / sub / "crate.obj")
+        records = [{"name": f"{sub}_crate", "file": "crate.obj"}]
+        (tmp_path / "in" / sub / "manifest.json").write_text(json.dumps(records))
+    _box(tmp_path / "in" / "loose.obj")
+    entries, skipped = discover(tmp_path / "in")
+    assert sorted(e.name for e in entries) == ["loose", "set_a_crate", "set_b_crate"]
+    assert skipped == []
 
 
 def test_manifest_fields_scale_mass_upright(tmp_path: Path) -> None:
@@ -162,6 +175,63 @@ def test_tilted_box_comes_to_rest_flat_with_suction_on_top(tmp_path: Path) -> No
     assert np.allclose(moved.min(axis=0)[2], 0.0, atol=1e-9)
 
 
+def _catalog_mesh_file(path: Path, name: str, rotation: np.ndarray) -> Path:
+    """Writes a built-in catalogue mesh, turned by ``rotation``, as an OBJ file."""
+    mesh = next(e.mesh for e in builtin_catalog() if e.name == name)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    trimesh.Trimesh(mesh.vertices @ rotation.T, mesh.faces).export(path)
+    return path
+
+
+_FLIP_X = np.diag([1.0, -1.0, -1.0])
+_QUARTER_X = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def test_open_vessels_rest_opening_up(tmp_path: Path) -> None:
+    for name in ("bowl", "mug"):
+        _catalog_mesh_file(tmp_path / "in" / f"{name}.obj", name, _FLIP_X)  # upside down
+    summary = _import(tmp_path / "in", tmp_path / "cache")
+    for name in ("bowl", "mug"):
+        obj = summary.objects[name]
+        height = obj.mesh.extents[2]
+        assert obj.com[2] < 0.45 * height, name  # opening up: the mass is low
+        assert obj.suction_point[2] < 0.3 * height, name  # the cup reaches the inner bottom
+
+
+def test_lying_can_stands_up_and_balls_roll(tmp_path: Path) -> None:
+    _catalog_mesh_file(tmp_path / "in" / "can.obj", "soda_can", _QUARTER_X)  # on its side
+    _catalog_mesh_file(tmp_path / "in" / "ball.obj", "tennis_ball", np.eye(3))
+    _box(tmp_path / "in" / "crate.obj")
+    summary = _import(tmp_path / "in", tmp_path / "cache")
+    can, ball, crate = (summary.objects[n] for n in ("can", "ball", "crate"))
+    can_mesh = next(e.mesh for e in builtin_catalog() if e.name == "soda_can")
+    assert can.mesh.extents[2] == pytest.approx(can_mesh.extents[2], abs=1e-6)
+    assert can.suction_point[2] == pytest.approx(can.mesh.extents[2], abs=0.003)
+    assert ball.shape.metadata["rolls"] and any("rolls" in w for w in ball.warnings)
+    assert not can.shape.metadata["rolls"] and not crate.shape.metadata["rolls"]
+    assert crate.shape.metadata["tilt_rise_mm"] > 2.0
+
+
+def test_planner_shape_is_rasterised_from_the_hulls(tmp_path: Path) -> None:
+    from objectlib.quality import heightmap_agreement
+
+    ell = extrude(np.array([[0, 0], [0.1, 0], [0.1, 0.03], [0.03, 0.03], [0.03, 0.08],
+                            [0, 0.08]]), 0.04)
+    (tmp_path / "in").mkdir()
+    trimesh.Trimesh(ell.vertices, ell.faces).export(tmp_path / "in" / "ell.obj")
+    obj = _import(tmp_path / "in", tmp_path / "cache", ImportOptions()).objects["ell"]
+    container = ContainerSpec()
+    assert heightmap_agreement(obj.hulls, obj.shape, container) == 1.0
+    assert obj.shape.volume == pytest.approx(obj.volume)
+    assert obj.shape.metadata["hulls"] == len(obj.hulls)
+    assert obj.shape.metadata["hull_volume_ratio"] <= 1.1 + 1e-9
+    roomy = obj.planner_shape(container, clearance=0.004)
+    assert roomy.orientations[0].voxel_count >= obj.shape.orientations[0].voxel_count
+    o = obj.shape.orientations[0]
+    x, y = obj.com[:2] + np.asarray(o.origin[:2])
+    assert o.com_xy == pytest.approx((x, y))  # the mesh's centre of mass, not the hulls'
+
+
 # ----------------------------------------------------------------------------- cache
 
 
@@ -236,8 +306,7 @@ def test_builtin_objects_go_through_the_pipeline(tmp_path: Path) -> None:
         assert obj.mass == pytest.approx(direct[entry.name].metadata["mass"], rel=1e-6)
 
 
-def test_coacd_hulls_of_a_non_convex_object(tmp_path: Path) -> None:
-    pytest.importorskip("objectlib.decompose")
+def test_hulls_of_a_non_convex_object(tmp_path: Path) -> None:
     mesh = extrude(np.array([[0, 0], [0.1, 0], [0.1, 0.03], [0.03, 0.03], [0.03, 0.08],
                              [0, 0.08]]), 0.04)
     (tmp_path / "in").mkdir()
@@ -271,6 +340,18 @@ def test_cli_import_list_show(tmp_path: Path) -> None:
     assert code == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
 
 
+def test_cli_decomposer_options(tmp_path: Path) -> None:
+    _box(tmp_path / "in" / "crate.obj")
+    cache = ["--cache", str(tmp_path / "cache")]
+    code, text = _cli(["import", str(tmp_path / "in"), "--decomposer", "coacd",
+                       "--max-hulls", "8", "--workers", "1", *cache])
+    assert code == 0 and "imported 1 objects" in text
+    with pytest.raises(InvalidInputError, match="max_hulls"):
+        _cli(["import", str(tmp_path / "in"), "--max-hulls", "0", *cache])
+    with pytest.raises(InvalidInputError, match="tool_radius"):
+        ImportOptions(tool_radius=0.5)
+
+
 # ----------------------------------------------------------------------------- shared YCB set
 
 
@@ -278,7 +359,7 @@ def test_cli_import_list_show(tmp_path: Path) -> None:
 def test_shared_ycb_set_cold_then_warm(tmp_path: Path) -> None:
     if not (YCB / "manifest.json").is_file():
         pytest.skip(f"shared YCB objects not found at {YCB}")
-    entries, _ = discover(YCB)
+    entries, _ = discover(SHARED)  # the folder of sets: ycb/ has its own manifest
     start = time.perf_counter()
     cold = import_entries(entries, ImportOptions(), ObjectCache(tmp_path), workers=2)
     cold_s = time.perf_counter() - start
