@@ -60,7 +60,8 @@ def test_a_pick_that_finds_the_object_knocked_over_fails_clearly() -> None:
         executor.reset(container)
         executor._stage(0)
         qadr = executor._qadr(0)
-        executor.data.qpos[qadr + 3:qadr + 7] = [np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0]  # on its side
+        side = [np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0]  # lying on its side
+        executor.data.qpos[qadr + 3:qadr + 7] = side
         executor.data.qpos[qadr + 2] += 0.05  # its half depth above the table, to be safe
         mujoco.mj_forward(executor.model, executor.data)
         with pytest.raises(SuctionError, match="knocked the object over"):
