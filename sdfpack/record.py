@@ -44,8 +44,11 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", default="30", help="frames per second of the video")
     parser.add_argument("--size", default="1280x720", help="frame size WIDTHxHEIGHT in pixels")
     parser.add_argument("--speed", default="2.0", help="simulated seconds per video second")
-    parser.add_argument("--no-shadows", dest="shadows", action="store_false",
-                        help="no shadows and reflections (about 3x faster with software GL)")
+    parser.add_argument("--shadows", action="store_true",
+                        help="shadows of the key light (about 2x slower with software GL, "
+                             "which servers without a GPU use)")
+    parser.add_argument("--antialias", action="store_true",
+                        help="4x multisample antialiasing (about 2x slower with software GL)")
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -72,7 +75,8 @@ def video_options(args: argparse.Namespace) -> VideoOptions:
     width, height = parse_size(str(args.size))
     return VideoOptions(camera=args.camera, fps=_number("fps", args.fps), width=width,
                         height=height, speed=_number("speed", args.speed),
-                        shadows=getattr(args, "shadows", True))
+                        shadows=getattr(args, "shadows", False),
+                        antialias=getattr(args, "antialias", False))
 
 
 def run_objects(run: RunData, console: Console | None = None) -> dict:
@@ -113,7 +117,7 @@ def record_video(run: RunData, objects: Mapping[str, ObjectModel], output: str |
         run: a physics or robot run.
         objects: processed objects with hulls by name (the run's object set).
         output: video file; written to a temporary file next to it, then renamed.
-        options: camera, fps, size and speed.
+        options: camera, fps, size, speed, shadows and antialiasing.
         progress: called with (frames done, frames total) after each frame.
     """
     out = Path(output)

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import imageio.v3 as iio
+import mujoco
 import numpy as np
 import pytest
 from rich.console import Console
@@ -25,6 +26,7 @@ from sdfpack.record import (
     video_options,
 )
 from twin import video
+from twin.lowpoly import VISUAL_GROUP
 from twin.runlog import RunDirError, read_run
 from twin.video import (
     FrameRenderer,
@@ -189,6 +191,66 @@ def test_parse_size() -> None:
         parse_size("1280")
 
 
-def test_no_shadows_flag() -> None:
-    assert video_options(_record_args("run", "--no-shadows")).shadows is False
+def test_shadows_and_antialias_flags() -> None:
+    assert video_options(_record_args("run", "--shadows")).shadows is True
+    assert video_options(_record_args("run", "--antialias")).antialias is True
     assert video_options(_record_args("run")) == VideoOptions()
+    assert not VideoOptions().shadows and not VideoOptions().antialias
+
+
+def _replay(runs: Path) -> tuple:
+    run = read_run(runs / "robot")
+    _, qpos = load_trajectory(run)
+    cell, model = build_replay_model(run, run_objects(run), qpos.shape[1], (320, 240))
+    return cell, model, qpos
+
+
+def test_antialias_sets_multisampling_and_smooths_edges(runs: Path) -> None:
+    cell, model, qpos = _replay(runs)
+    frames = {}
+    for antialias in (False, True):
+        renderer = FrameRenderer(cell, model, VideoOptions(width=320, height=240,
+                                                           antialias=antialias))
+        assert model.vis.quality.offsamples == (video.MULTISAMPLES if antialias else 0)
+        frames[antialias] = renderer.render(qpos[-1], "").astype(int)
+        renderer.close()
+    colours = {k: len(np.unique(f.reshape(-1, 3), axis=0)) for k, f in frames.items()}
+    assert colours[True] > 1.2 * colours[False], colours  # blended edge pixels
+    diff = np.abs(frames[True] - frames[False]).max(axis=-1)
+    assert diff.mean() < 5.0 and (diff > 0).mean() < 0.5  # the same picture
+
+
+def test_shadow_map_covers_the_cell(runs: Path) -> None:
+    cell, model, _ = _replay(runs)
+    assert model.stat.extent > 5.0  # the parking spots stretch the model
+    FrameRenderer(cell, model, VideoOptions(width=320, height=240)).close()
+    assert model.stat.extent * model.vis.map.shadowclip == pytest.approx(video.SHADOW_HALF_WIDTH)
+    assert model.vis.quality.shadowsize == video.SHADOW_SIZE
+    assert model.stat.extent * model.vis.map.zfar == pytest.approx(video.DEPTH_RANGE)
+
+
+def test_skybox_only_where_a_view_sees_the_sky(runs: Path) -> None:
+    cell, model, qpos = _replay(runs)
+    sky = mujoco.mjtRndFlag.mjRND_SKYBOX
+    for camera in ("overview", "top", "all"):
+        renderer = FrameRenderer(cell, model, VideoOptions(camera=camera, width=320,
+                                                           height=240))
+        assert bool(renderer._renderer.scene.flags[sky]) == (camera != "overview"), camera
+        renderer.close()
+    renderer = FrameRenderer(cell, model, VideoOptions(width=320, height=240))
+    without = renderer.render(qpos[-1], "")
+    renderer._renderer.scene.flags[sky] = True
+    assert np.array_equal(renderer.render(qpos[-1], ""), without)  # no sky to miss
+    renderer.close()
+
+
+def test_parked_bodies_are_not_drawn_and_not_missed(runs: Path) -> None:
+    cell, model, qpos = _replay(runs)
+    renderer = FrameRenderer(cell, model, VideoOptions(width=320, height=240))
+    culled = renderer.render(qpos[0], "step 0")
+    groups = model.geom_group[renderer._objects]
+    assert (groups == video.HIDDEN_GROUP).any() and (groups == VISUAL_GROUP).any()
+    renderer._objects = renderer._objects[:0]  # now draw every body
+    model.geom_group[model.geom_group == video.HIDDEN_GROUP] = VISUAL_GROUP
+    assert np.array_equal(renderer.render(qpos[0], "step 0"), culled)
+    renderer.close()

@@ -4,6 +4,13 @@ The run's model is rebuilt (same cell, same bodies in ``run.json`` ``"bodies"`` 
 output frame takes the nearest trajectory frame's qpos, renders, gets a PIL text overlay and
 goes through a bounded queue to a writer thread encoding H.264 MP4 or GIF (imageio) into a
 temporary file renamed over the output. The same run and options give the same frames.
+
+Made for software OpenGL (llvmpipe, ``MUJOCO_GL=egl`` without a GPU), where every render pass
+costs CPU time: the Panda's display meshes are decimated (:mod:`twin.lowpoly`), bodies waiting
+at the parking spots far below the floor are not drawn, the shadow map covers the cell rather
+than the whole model (whose extent the parking spots stretch to ~20 m), the floor reflection
+is off, the skybox is drawn only when a view looks above the horizon and multisampling is an
+option (:attr:`VideoOptions.antialias`).
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from planner.container import ContainerSpec
 from planner.errors import InvalidInputError, PlannerError
 from twin.bodies import add_object_body, apply_physics_options
 from twin.cell import Cell, build_cell
+from twin.lowpoly import VISUAL_GROUP, decimate_visual_meshes
 from twin.physics import PARKING_PITCH, PARKING_Z, ObjectModel
 from twin.runlog import RunData, RunDirError
 
@@ -30,6 +38,16 @@ CAMERAS = ("overview", "top", "all")
 FORMATS = (".mp4", ".gif")
 NO_TRAJECTORY = "run has no trajectory: record needs a physics or robot run"
 LAYOUT_MISMATCH = "run was recorded with another cell layout"
+ROBOT_PREFIX = "panda/"  # names of the arm's meshes in the cell
+ROBOT_KEEP = 0.3  # fraction of the arm's display triangles kept (126,562 -> about 40,000)
+ROBOT_MIN_FACES = 400  # smaller arm meshes are drawn as they are
+SHADOW_HALF_WIDTH = 1.5  # [m] half width of the key light's shadow map (arm reach + tables)
+SHADOW_SIZE = 1024  # [px] shadow map side: 2.9 mm per texel over 3 m
+DEPTH_RANGE = 5000.0  # [m] camera far distance, also the depth range of the shadow map
+MULTISAMPLES = 4  # offscreen MSAA samples with antialias (llvmpipe: 2 costs as much as 4)
+HIDDEN_GROUP = 5  # geom group the renderer does not draw (parked bodies)
+HORIZON_MARGIN_DEG = -1.0  # a free camera whose top edge is below this elevation sees no sky
+X264_PARAMS = ("-preset", "veryfast")  # half the encoder CPU time of "medium", same CRF
 
 
 class VideoError(PlannerError):
@@ -46,7 +64,9 @@ class VideoOptions:
         width: frame width in [px].
         height: frame height in [px].
         speed: simulated seconds per video second.
-        shadows: render shadows and reflections (about 3x slower with software GL).
+        shadows: shadows of the key light (about 2x slower with software GL; off by default
+            so that a headless server records at least at half real time).
+        antialias: 4x multisample antialiasing (about 2x slower with software GL).
     """
 
     camera: str = "overview"
@@ -54,7 +74,8 @@ class VideoOptions:
     width: int = 1280
     height: int = 720
     speed: float = 2.0
-    shadows: bool = True
+    shadows: bool = False
+    antialias: bool = False
 
     def __post_init__(self) -> None:
         if self.camera not in CAMERAS:
@@ -94,7 +115,8 @@ def build_replay_model(run: RunData, objects: Mapping[str, ObjectModel], nq: int
     """Rebuilds the run's model: its cell plus one free body per ``run.json`` body, in order.
 
     ``objects`` are the processed objects (with hulls) by name, ``nq`` the trajectory's qpos
-    width, ``size`` the largest offscreen frame (width, height).
+    width, ``size`` the largest offscreen frame (width, height). The arm's display meshes are
+    decimated to :data:`ROBOT_KEEP` of their triangles (collision meshes are kept).
 
     Raises:
         RunDirError: an unknown object, or nq / free-joint addresses differ from the run.
@@ -105,6 +127,8 @@ def build_replay_model(run: RunData, objects: Mapping[str, ObjectModel], nq: int
         raise RunDirError(f"run '{run.path}': bad container record: {exc}") from None
     cell = build_cell(container)
     apply_physics_options(spec := cell.spec)
+    decimate_visual_meshes(spec, spec.copy().compile(), ROBOT_PREFIX, ROBOT_KEEP,
+                           ROBOT_MIN_FACES)
     bodies: dict = run.run["bodies"]
     side = max(1, int(np.ceil(np.sqrt(len(bodies)))))
     for i, (body, record) in enumerate(bodies.items()):
@@ -191,26 +215,75 @@ def _views(cell: Cell, name: str) -> list[tuple[str, mujoco.MjvCamera | str]]:
             ("side", _free_camera(centre * np.array([0.5, 1, 1]), 1.6, 90.0, -15.0))]
 
 
+def apply_render_settings(model: mujoco.MjModel, options: VideoOptions) -> None:
+    """Sets the offscreen multisampling and the shadow map of ``model`` (before rendering).
+
+    The shadow map spans :data:`SHADOW_HALF_WIDTH` around the key light's axis with
+    :data:`SHADOW_SIZE` texels a side; MuJoCo scales it with the model extent, which the
+    parking spots stretch far beyond the cell. Its depth range is the camera's near to far
+    distance, and MuJoCo's constant depth bias a multiple of range / 2^24: the far distance
+    is set to :data:`DEPTH_RANGE` (a bias of about 1 mm), as with less the floor shows
+    shadow acne (dots) under the finer texels.
+    """
+    extent = max(float(model.stat.extent), 1e-6)
+    model.vis.quality.offsamples = MULTISAMPLES if options.antialias else 0
+    model.vis.quality.shadowsize = SHADOW_SIZE
+    model.vis.map.shadowclip = SHADOW_HALF_WIDTH / extent
+    model.vis.map.zfar = DEPTH_RANGE / extent
+
+
+def _sees_sky(model: mujoco.MjModel, camera: mujoco.MjvCamera | str) -> bool:
+    """Whether a view can show the skybox: a free camera whose image top is above the horizon
+    (with a margin), or a model camera (not checked)."""
+    if isinstance(camera, str):
+        return True
+    return camera.elevation + model.vis.global_.fovy / 2 > HORIZON_MARGIN_DEG
+
+
+def _object_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Display geoms (group 2) of the free bodies: the objects."""
+    free = {int(model.jnt_bodyid[j]) for j in range(model.njnt)
+            if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE}
+    return np.array([g for g in range(model.ngeom) if model.geom_group[g] == VISUAL_GROUP
+                     and int(model.geom_bodyid[g]) in free], dtype=int)
+
+
 class FrameRenderer:
     """Renders frames of one model from one or four views, with a text overlay."""
 
     def __init__(self, cell: Cell, model: mujoco.MjModel, options: VideoOptions) -> None:
-        """Creates the offscreen renderer (raises :class:`VideoError` without a GL context)."""
+        """Creates the offscreen renderer (raises :class:`VideoError` without a GL context).
+
+        Applies :func:`apply_render_settings` to ``model`` and changes its object geoms'
+        groups while rendering (parked bodies are hidden): use the model for video only.
+        """
         self.model, self.options = model, options
         self.data = mujoco.MjData(model)
         self.views = _views(cell, options.camera)
         grid = 2 if len(self.views) > 1 else 1
         self.tile = (options.width // grid, options.height // grid)
+        apply_render_settings(model, options)
+        self._objects = _object_geoms(model)
         try:
             self._renderer = mujoco.Renderer(model, self.tile[1], self.tile[0])
         except Exception as exc:  # every GL backend fails differently
             raise VideoError("cannot create the MuJoCo offscreen renderer with MUJOCO_GL="
                              f"{os.environ.get('MUJOCO_GL', '(unset)')} ({exc}); try "
                              "MUJOCO_GL=osmesa (needs libOSMesa) or MUJOCO_GL=egl") from None
-        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
-            self._renderer.scene.flags[flag] = options.shadows
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = options.shadows
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = any(
+            _sees_sky(model, camera) for _, camera in self.views)
         self._fonts = (_font(max(10, options.height // 28)),
                        _font(max(10, options.height // (28 * grid))))
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Renders once: the first image of a new context differs (by up to 3 levels with
+        shadows, llvmpipe) from later renders of the same scene."""
+        mujoco.mj_kinematics(self.model, self.data)
+        self._renderer.update_scene(self.data, camera=self.views[0][1])
+        self._renderer.render()
 
     def close(self) -> None:
         """Frees the rendering context."""
@@ -221,6 +294,8 @@ class FrameRenderer:
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
+        parked = self.data.xpos[self.model.geom_bodyid[self._objects], 2] < PARKING_Z / 2
+        self.model.geom_group[self._objects] = np.where(parked, HIDDEN_GROUP, VISUAL_GROUP)
         tiles = []
         for label, camera in self.views:
             self._renderer.update_scene(self.data, camera=camera)
@@ -256,7 +331,10 @@ class FrameSink:
     """Encodes frames in a writer thread fed through a bounded queue."""
 
     def __init__(self, path: Path, fps: float, maxsize: int = 8) -> None:
-        """Opens the encoder for ``path`` (``.mp4``: H.264 via ffmpeg; ``.gif``: Pillow)."""
+        """Opens the encoder for ``path`` (``.mp4``: H.264 via ffmpeg; ``.gif``: Pillow).
+
+        H.264 uses :data:`X264_PARAMS`: encoding runs beside the renderer on the same cores.
+        """
         import imageio.v2 as iio
 
         if path.suffix.lower() == ".gif":
@@ -265,7 +343,8 @@ class FrameSink:
         else:
             self._writer = iio.get_writer(path, format="FFMPEG", mode="I", fps=fps,
                                           codec="libx264", pixelformat="yuv420p",
-                                          macro_block_size=2, ffmpeg_log_level="error")
+                                          macro_block_size=2, ffmpeg_log_level="error",
+                                          output_params=list(X264_PARAMS))
         self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize)
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="video-writer", daemon=True)
