@@ -114,12 +114,30 @@ def test_views_show_the_container(runs: Path) -> None:
     for geom in range(model.ngeom):
         if model.geom_bodyid[geom] == container:
             model.geom_rgba[geom] = (1.0, 0.0, 1.0, 1.0)
-    for camera in ("overview", "top", "all"):
+    for camera in ("overview", "top", "robot", "all"):
         renderer = FrameRenderer(cell, model, VideoOptions(camera=camera, width=320, height=240))
         frame = renderer.render(qpos[0], "").astype(int)
         renderer.close()
         magenta = (frame[..., 0] > 120) & (frame[..., 2] > 120) & (frame[..., 1] < 60)
         assert magenta.mean() > 0.02, camera
+
+
+def test_robot_view_follows_the_tool(runs: Path) -> None:
+    """The ``robot`` camera follows the tool: the tool stays in the picture while the arm
+    moves, and the picture changes with it."""
+    cell, model, qpos = _replay(runs)
+    tool = model.body("panda/tool/suction_tool").id
+    for geom in range(model.ngeom):
+        if model.geom_bodyid[geom] == tool:
+            model.geom_rgba[geom] = (0.0, 1.0, 0.0, 1.0)
+    renderer = FrameRenderer(cell, model, VideoOptions(camera="robot", width=320, height=240))
+    frames = [renderer.render(qpos[i], "").astype(int) for i in (0, len(qpos) // 3,
+                                                                 2 * len(qpos) // 3)]
+    renderer.close()
+    for frame in frames:
+        green = (frame[..., 1] > 150) & (frame[..., 0] < 80) & (frame[..., 2] < 80)
+        assert green.mean() > 0.002
+    assert np.abs(frames[0] - frames[1]).mean() > 1.0
 
 
 def test_frame_indices_follow_speed() -> None:
@@ -165,7 +183,7 @@ def test_other_cell_layout(runs: Path, tmp_path: Path) -> None:
     (("--fps", "0"), "--fps"),
     (("--fps", "ten"), "not a number"),
     (("--speed", "-1"), "--speed"),
-    (("--camera", "drone"), "Available: overview, top, all"),
+    (("--camera", "drone"), "Available: overview, top, robot, all"),
     (("-o", "demo.avi"), "must end in .mp4 or .gif"),
 ])
 def test_bad_options(runs: Path, argv: tuple[str, ...], message: str) -> None:
@@ -232,10 +250,10 @@ def test_shadow_map_covers_the_cell(runs: Path) -> None:
 def test_skybox_only_where_a_view_sees_the_sky(runs: Path) -> None:
     cell, model, qpos = _replay(runs)
     sky = mujoco.mjtRndFlag.mjRND_SKYBOX
-    for camera in ("overview", "top", "all"):
+    for camera in ("overview", "top", "robot", "all"):
         renderer = FrameRenderer(cell, model, VideoOptions(camera=camera, width=320,
                                                            height=240))
-        assert bool(renderer._renderer.scene.flags[sky]) == (camera != "overview"), camera
+        assert bool(renderer._renderer.scene.flags[sky]) == (camera in ("top", "all")), camera
         renderer.close()
     renderer = FrameRenderer(cell, model, VideoOptions(width=320, height=240))
     without = renderer.render(qpos[-1], "")

@@ -34,7 +34,8 @@ from twin.lowpoly import VISUAL_GROUP, decimate_visual_meshes
 from twin.physics import PARKING_PITCH, PARKING_Z, ObjectModel
 from twin.runlog import RunData, RunDirError
 
-CAMERAS = ("overview", "top", "all")
+CAMERAS = ("overview", "top", "robot", "all")
+ROBOT_VIEW = "robot"  # the view whose camera follows the tool site
 FORMATS = (".mp4", ".gif")
 NO_TRAJECTORY = "run has no trajectory: record needs a physics or robot run"
 LAYOUT_MISMATCH = "run was recorded with another cell layout"
@@ -59,7 +60,8 @@ class VideoOptions:
     """What to render.
 
     Attributes:
-        camera: ``overview`` (3/4 view), ``top`` (the scan camera) or ``all`` (2x2 grid).
+        camera: ``overview`` (3/4 view), ``top`` (the scan camera), ``robot`` (closer,
+            following the suction tool) or ``all`` (2x2 grid of the three and a side view).
         fps: output frames per second.
         width: frame width in [px].
         height: frame height in [px].
@@ -208,10 +210,11 @@ def _views(cell: Cell, name: str) -> list[tuple[str, mujoco.MjvCamera | str]]:
     centre = origin + np.array([c.width / 2, c.depth / 2, c.height / 2])
     overview = ("overview", _free_camera(np.array([centre[0] * 0.55, centre[1] + 0.1, 0.18]),
                                          2.1, 140.0, -38.0))
+    robot = (ROBOT_VIEW, _free_camera(centre, 1.0, 150.0, -45.0))  # lookat: set per frame
+    single = {"overview": overview, "top": ("top", Cell.CAMERA), ROBOT_VIEW: robot}
     if name != "all":
-        return [overview] if name == "overview" else [("top", Cell.CAMERA)]
-    return [overview, ("top", Cell.CAMERA),
-            ("front", _free_camera(centre, 1.2, 180.0, -12.0)),
+        return [single[name]]
+    return [overview, ("top", Cell.CAMERA), robot,
             ("side", _free_camera(centre * np.array([0.5, 1, 1]), 1.6, 90.0, -15.0))]
 
 
@@ -260,6 +263,9 @@ class FrameRenderer:
         self.model, self.options = model, options
         self.data = mujoco.MjData(model)
         self.views = _views(cell, options.camera)
+        self._tool_site = model.site(Cell.TOOL_SITE).id
+        c = cell.container
+        self._centre = cell.T_world_container[:3, 3] + [c.width / 2, c.depth / 2, c.height / 2]
         grid = 2 if len(self.views) > 1 else 1
         self.tile = (options.width // grid, options.height // grid)
         apply_render_settings(model, options)
@@ -298,6 +304,8 @@ class FrameRenderer:
         self.model.geom_group[self._objects] = np.where(parked, HIDDEN_GROUP, VISUAL_GROUP)
         tiles = []
         for label, camera in self.views:
+            if label == ROBOT_VIEW:  # halfway between the tool and the container centre
+                camera.lookat[:] = (self.data.site_xpos[self._tool_site] + self._centre) / 2
             self._renderer.update_scene(self.data, camera=camera)
             tile = Image.fromarray(self._renderer.render())
             if len(self.views) > 1:
