@@ -20,6 +20,7 @@ from rich.progress import (
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
+from twin.inset import paste_inset, run_insets
 from twin.physics import ObjectModel
 from twin.runlog import RunData, RunDirError, read_run
 from twin.video import (
@@ -47,6 +48,8 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shadows", action="store_true",
                         help="shadows of the key light (about 2x slower with software GL, "
                              "which servers without a GPU use)")
+    parser.add_argument("--inset", action="store_true",
+                        help="show each step's heightmap and cost map in a corner")
     parser.add_argument("--antialias", action="store_true",
                         help="4x multisample antialiasing (about 2x slower with software GL)")
 
@@ -76,7 +79,8 @@ def video_options(args: argparse.Namespace) -> VideoOptions:
     return VideoOptions(camera=args.camera, fps=_number("fps", args.fps), width=width,
                         height=height, speed=_number("speed", args.speed),
                         shadows=getattr(args, "shadows", False),
-                        antialias=getattr(args, "antialias", False))
+                        antialias=getattr(args, "antialias", False),
+                        inset=getattr(args, "inset", False))
 
 
 def run_objects(run: RunData, console: Console | None = None) -> dict:
@@ -126,6 +130,7 @@ def record_video(run: RunData, objects: Mapping[str, ObjectModel], output: str |
     times, qpos = load_trajectory(run)
     cell, model = build_replay_model(run, objects, qpos.shape[1], (options.width, options.height))
     steps, captions = step_captions(run, times)
+    insets = run_insets(run, options.height // 4) if options.inset else []
     indices = frame_indices(times, options.fps, options.speed)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
@@ -136,7 +141,10 @@ def record_video(run: RunData, objects: Mapping[str, ObjectModel], output: str |
             for n, index in enumerate(indices):
                 last = n == len(indices) - 1
                 caption = captions[-1] if last else captions[int(steps[index])]
-                sink.put(renderer.render(qpos[index], caption))
+                frame = renderer.render(qpos[index], caption)
+                if insets:
+                    frame = paste_inset(frame, insets[min(int(steps[index]), len(insets) - 1)])
+                sink.put(frame)
                 if progress is not None:
                     progress(n + 1, len(indices))
         finally:

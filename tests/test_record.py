@@ -26,6 +26,7 @@ from sdfpack.record import (
     video_options,
 )
 from twin import video
+from twin.inset import colour_map, paste_inset, run_insets
 from twin.lowpoly import VISUAL_GROUP
 from twin.runlog import RunDirError, read_run
 from twin.video import (
@@ -272,3 +273,30 @@ def test_parked_bodies_are_not_drawn_and_not_missed(runs: Path) -> None:
     model.geom_group[model.geom_group == video.HIDDEN_GROUP] = VISUAL_GROUP
     assert np.array_equal(renderer.render(qpos[0], "step 0"), culled)
     renderer.close()
+
+
+def test_inset_shows_the_heightmap_and_the_cost_map_of_each_step(runs: Path,
+                                                                  tmp_path: Path) -> None:
+    run = read_run(runs / "robot")
+    insets = run_insets(run, 60)
+    assert len(insets) == len(run.steps) and all(i is not None for i in insets)
+    for inset, step in zip(insets, run.steps, strict=True):
+        assert inset.shape[0] == 60 and inset.shape[1] > 120  # two panels side by side
+        cost = inset[:, -60:].reshape(-1, 3)
+        assert (cost == (90, 90, 90)).all(axis=1).any()  # infeasible positions in grey
+        assert (cost == (255, 255, 255)).all(axis=1).any(), step["placement"]  # the choice
+    plain, framed = tmp_path / "plain.gif", tmp_path / "inset.gif"
+    options = dict(camera="overview", fps=4, width=320, height=240, speed=16)
+    record(runs / "robot", plain, VideoOptions(**options))
+    record(runs / "robot", framed, VideoOptions(**options, inset=True))
+    a, b = iio.imread(plain).astype(int), iio.imread(framed).astype(int)
+    corner = (slice(None), slice(-70, None), slice(-140, None))
+    assert np.abs(a[corner] - b[corner]).mean() > 10  # the inset is drawn there
+    assert np.abs(a[:, :100, :100] - b[:, :100, :100]).mean() < 1  # and only there
+
+
+def test_colour_map_spans_dark_to_bright_and_greys_the_infinite() -> None:
+    rgb = colour_map(np.array([0.0, 0.5, 1.0, np.inf]), 0.0, 1.0)
+    assert rgb[0].sum() < rgb[1].sum() < rgb[2].sum()
+    assert tuple(rgb[3]) == (90, 90, 90)
+    assert paste_inset(np.zeros((10, 10, 3), np.uint8), np.ones((40, 40, 3), np.uint8)).max() == 0

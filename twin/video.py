@@ -69,6 +69,8 @@ class VideoOptions:
         shadows: shadows of the key light (about 2x slower with software GL; off by default
             so that a headless server records at least at half real time).
         antialias: 4x multisample antialiasing (about 2x slower with software GL).
+        inset: draw the step's heightmap and the executed object's cost map in a corner
+            (:mod:`twin.inset`).
     """
 
     camera: str = "overview"
@@ -78,6 +80,7 @@ class VideoOptions:
     speed: float = 2.0
     shadows: bool = False
     antialias: bool = False
+    inset: bool = False
 
     def __post_init__(self) -> None:
         if self.camera not in CAMERAS:
