@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -28,6 +30,7 @@ from twin.video import (
     FORMATS,
     FrameRenderer,
     FrameSink,
+    VideoError,
     VideoOptions,
     build_replay_model,
     frame_indices,
@@ -176,14 +179,44 @@ def record(run_dir: str | os.PathLike, output: str | os.PathLike, options: Video
         return record_video(run, objects, output, options, advance)
 
 
+OSMESA_RETRY = "SDFPACK_OSMESA_RETRY"
+"""Set in the environment of the osmesa retry, so that it does not retry again."""
+
+
 def run_record(args: argparse.Namespace, console: Console) -> int:
-    """Runs ``sdfpack record``; returns the exit code."""
+    """Runs ``sdfpack record``; returns the exit code. When EGL cannot render, the command
+    runs again with ``MUJOCO_GL=osmesa`` (MuJoCo picks its GL backend once per process)."""
     options = video_options(args)
     output = Path(args.output) if args.output else Path(args.run_dir) / "demo.mp4"
     start = time.perf_counter()
-    frames = record(args.run_dir, output, options, console)
+    try:
+        frames = record(args.run_dir, output, options, console)
+    except VideoError as exc:
+        if os.environ.get(OSMESA_RETRY) or os.environ.get("MUJOCO_GL", "egl") != "egl":
+            raise
+        return _retry_with_osmesa(args, output, exc, console)
     seconds = time.perf_counter() - start
     console.print(f"wrote [bold]{output}[/]: {frames} frames, {frames / options.fps:.1f} s of "
                   f"video at {options.width}x{options.height}, {options.fps:g} fps "
                   f"(rendered in {seconds:.1f} s)")
     return 0
+
+
+def _retry_with_osmesa(args: argparse.Namespace, output: Path, egl_error: VideoError,
+                       console: Console) -> int:
+    """Runs this record command again in a process that renders with OSMesa."""
+    console.print("[yellow]EGL offscreen rendering failed; trying MUJOCO_GL=osmesa[/]")
+    argv = ["record", str(args.run_dir), "-o", str(output), "--camera", args.camera,
+            "--fps", str(args.fps), "--size", str(args.size), "--speed", str(args.speed)]
+    argv += [flag for flag, on in (("--shadows", args.shadows), ("--antialias", args.antialias),
+                                   ("--inset", args.inset)) if on]
+    env = {**os.environ, "MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": "osmesa",
+           OSMESA_RETRY: "1"}
+    retry = subprocess.run([sys.executable, "-m", "sdfpack.cli", *argv], env=env,
+                           capture_output=True, text=True)
+    if retry.returncode == 0:
+        console.print(retry.stdout.strip())
+        return 0
+    raise VideoError(f"neither MUJOCO_GL=egl nor MUJOCO_GL=osmesa can render here (egl: "
+                     f"{egl_error}; osmesa: {retry.stderr.strip().splitlines()[-1:] or '?'}); "
+                     f"install an EGL driver (GPU or Mesa) or libOSMesa")

@@ -300,3 +300,19 @@ def test_colour_map_spans_dark_to_bright_and_greys_the_infinite() -> None:
     assert rgb[0].sum() < rgb[1].sum() < rgb[2].sum()
     assert tuple(rgb[3]) == (90, 90, 90)
     assert paste_inset(np.zeros((10, 10, 3), np.uint8), np.ones((40, 40, 3), np.uint8)).max() == 0
+
+
+def test_a_broken_egl_falls_back_to_osmesa_or_says_neither_works(runs: Path,
+                                                                  tmp_path: Path) -> None:
+    out = tmp_path / "fallback.gif"
+    env = {**os.environ, "MUJOCO_GL": "egl", "MUJOCO_EGL_DEVICE_ID": "99"}  # EGL cannot start
+    result = subprocess.run([sys.executable, "-m", "sdfpack.cli", "record", str(runs / "robot"),
+                             "-o", str(out), "--size", "160x120", "--fps", "2", "--speed", "30"],
+                            env=env, capture_output=True, text=True, timeout=300)
+    assert "trying MUJOCO_GL=osmesa" in result.stdout
+    if result.returncode == 0:  # a machine with libOSMesa renders with it
+        assert len(iio.imread(out)) > 1
+    else:
+        assert result.returncode == 2, result.stderr
+        assert "neither MUJOCO_GL=egl nor MUJOCO_GL=osmesa" in result.stderr
+        assert "Traceback" not in result.stderr and not out.exists()

@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from planner.container import ContainerSpec
-from planner.errors import InvalidInputError
+from planner.errors import InvalidInputError, PlannerError
 
 SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"
 ARM_JOINTS: tuple[str, ...] = tuple(f"panda/joint{i}" for i in range(1, 8))
@@ -110,10 +110,20 @@ def wrist_collision_geoms(model: mujoco.MjModel) -> list[int]:
 
 
 def panda_xml() -> Path:
-    """Path of Menagerie's ``panda_nohand.xml`` (downloaded once, or ``MENAGERIE_ROOT``)."""
+    """Path of Menagerie's ``panda_nohand.xml`` (downloaded once, or ``MENAGERIE_ROOT``).
+
+    Raises:
+        PlannerError: the model can be neither found nor downloaded.
+    """
     import mujoco_menagerie
 
-    return Path(mujoco_menagerie.get("franka_emika_panda").xml("panda_nohand"))
+    try:
+        return Path(mujoco_menagerie.get("franka_emika_panda").xml("panda_nohand"))
+    except Exception as exc:  # download, cache and registry errors alike
+        raise PlannerError(
+            f"cannot get MuJoCo Menagerie's franka_emika_panda ({type(exc).__name__}: "
+            f"{str(exc)[-120:]}); offline, set MENAGERIE_ROOT to a local menagerie copy"
+        ) from None
 
 
 def _add_container(world: mujoco.MjsBody, container: ContainerSpec, layout: CellLayout,
