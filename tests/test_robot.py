@@ -59,11 +59,17 @@ def test_a_pick_that_finds_the_object_knocked_over_fails_clearly() -> None:
     try:
         executor.reset(container)
         executor._stage(0)
-        qadr = executor._qadr(0)
-        side = [np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0]  # lying on its side
-        executor.data.qpos[qadr + 3:qadr + 7] = side
-        executor.data.qpos[qadr + 2] += 0.05  # its half depth above the table, to be safe
-        mujoco.mj_forward(executor.model, executor.data)
+        qadr, start = executor._qadr(0), executor.data.time
+        record = executor.arm.on_step
+
+        def knock() -> None:  # a disturbance while the arm approaches: the box falls over
+            if executor.data.time - start > 0.2 and executor.data.qpos[qadr + 3] > 0.9:
+                executor.data.qpos[qadr + 3:qadr + 7] = [np.sqrt(0.5), np.sqrt(0.5), 0, 0]
+                executor.data.qpos[qadr + 2] += 0.05
+                mujoco.mj_forward(executor.model, executor.data)
+            record()
+
+        executor.arm.on_step = knock
         with pytest.raises(SuctionError, match="knocked the object over"):
             executor._pick(0)
     finally:
