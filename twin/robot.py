@@ -47,9 +47,9 @@ class RobotParams:
         transit_clearance: gap between the held object's bottom and the rim in transit [m].
         place_clearance: the object is released this far above its planned rest height [m].
         max_slip: held-object displacement that counts as lost suction in [m].
-        max_pick_tilt: an object the approach turned by more than this (from how it rested
-            on the staging table) was knocked by the cup; the pick fails in [deg]. A
-            tilted grasp would place the object tilted.
+        max_pick_tilt: an object the approach tilted by more than this (from how it rested
+            on the staging table; turning about the vertical, or a ball rolling, is fine) was
+            knocked by the cup; the pick fails in [deg].
         record_rate: trajectory frames per simulated second [Hz].
     """
 
@@ -57,7 +57,7 @@ class RobotParams:
     transit_clearance: float = 0.05
     place_clearance: float = 0.004
     max_slip: float = 0.01
-    max_pick_tilt: float = 3.0
+    max_pick_tilt: float = 8.0
     record_rate: float = 30.0
 
 
@@ -227,13 +227,14 @@ class RobotExecutor(PhysicsExecutor):
         transit needs, or as the arm reaches above the staging table)."""
         grasp = self._suction_world(index)
         up = np.array([0.0, 0.0, self.robot.approach_height])
-        resting = self.data.body(self.bodies[index]).xquat.copy()
+        resting = self.data.body(self.bodies[index]).xmat.reshape(3, 3)[:, 2].copy()
         self.arm.move_to(grasp + up, 0.0)
         self.arm.move_straight(grasp + [0, 0, 0.001], 0.0)
-        turned = _angle_between(resting, self.data.body(self.bodies[index]).xquat)
-        if turned > self.robot.max_pick_tilt:
+        up_now = self.data.body(self.bodies[index]).xmat.reshape(3, 3)[:, 2]
+        tilted = math.degrees(math.acos(float(np.clip(resting @ up_now, -1.0, 1.0))))
+        if tilted > self.robot.max_pick_tilt and self._ball_centres[index] is None:
             raise SuctionError(f"the cup knocked the object over on the staging table "
-                               f"(turned it {turned:.0f} deg)")
+                               f"(tilted it {tilted:.0f} deg)")
         self.suction.attach(self.data, self.bodies[index])
         self._carrying = True
         self.arm.move_straight(self._lift_target(index, grasp), 0.0)
@@ -316,9 +317,3 @@ class RobotExecutor(PhysicsExecutor):
 def _yaw_of_tool(data: mujoco.MjData) -> float:
     x_axis = data.site(Cell.TOOL_SITE).xmat.reshape(3, 3)[:, 0]
     return math.atan2(x_axis[1], x_axis[0])
-
-
-
-def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
-    """Rotation angle between two unit quaternions (w, x, y, z) in [deg]."""
-    return math.degrees(2.0 * math.acos(min(1.0, abs(float(np.dot(a, b))))))
