@@ -35,7 +35,8 @@ def open_run(args: argparse.Namespace, meta: dict, executor):
     if not getattr(args, "resume", False):
         return RunWriter(args.out, meta), None
     writer = RunWriter.resume(args.out)
-    recorded = read_run(args.out).run
+    data = read_run(args.out)
+    recorded = data.run
     if recorded.get("bodies") != meta.get("bodies") or \
             recorded.get("sequence") != meta["sequence"]:
         raise RunDirError(f"run '{args.out}' was recorded with other objects or bodies: "
@@ -45,7 +46,7 @@ def open_run(args: argparse.Namespace, meta: dict, executor):
     last = writer.steps[-1]
     if "episode" not in last:
         raise RunDirError(f"run '{args.out}' was written by an sdfpack without --resume")
-    arrays = read_run(args.out).step_arrays(len(writer.steps) - 1)
+    arrays = data.step_arrays(len(writer.steps) - 1)
     start = EpisodeState.from_dict(last["episode"], arrays["heightmap_after"])
     if executor is not None:
         executor.restore(arrays)
@@ -54,10 +55,12 @@ def open_run(args: argparse.Namespace, meta: dict, executor):
 
 def write_trajectory(writer: RunWriter) -> None:
     """``trajectory.npz``: every step's trajectory chunk, in order (resumed runs too)."""
-    run = read_run(writer.path)
-    chunks = [run.step_arrays(i) for i in range(len(run.steps))]
-    times = [c["trajectory_time"] for c in chunks if "trajectory_time" in c]
-    frames = [c["trajectory_qpos"] for c in chunks if "trajectory_qpos" in c]
+    times, frames = [], []
+    for index in range(len(writer.steps)):  # only the two trajectory arrays of each file
+        with np.load(writer.path / "steps" / f"{index:04d}.npz", allow_pickle=False) as step:
+            if "trajectory_time" in step.files:
+                times.append(step["trajectory_time"])
+                frames.append(step["trajectory_qpos"])
     if times:
         atomic_write_npz(writer.path / "trajectory.npz",
                          {"time": np.concatenate(times), "qpos": np.concatenate(frames)})

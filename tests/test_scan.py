@@ -74,10 +74,12 @@ def _analytic(container: ContainerSpec) -> np.ndarray:
     return heights
 
 
-def test_rendered_scan_matches_the_analytic_heightmap() -> None:
+def _scan_boxes(boxes: list[tuple[float, float, float, float, float]]):
+    """Renders the cell with these boxes (x0, y0, x1, y1, top) in the container, arm out of
+    view, and returns the scan."""
     cell = build_cell(CONTAINER)
     origin = cell.T_world_container[:3, 3]
-    for k, (x0, y0, x1, y1, top) in enumerate(BOXES):
+    for k, (x0, y0, x1, y1, top) in enumerate(boxes):
         cell.spec.worldbody.add_geom(
             name=f"box{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[(x1 - x0) / 2, (y1 - y0) / 2, top / 2],
@@ -89,7 +91,11 @@ def test_rendered_scan_matches_the_analytic_heightmap() -> None:
     data.qpos[0] = np.pi / 2  # arm out of view
     mujoco.mj_forward(model, data)
     with ScanCamera(cell, model) as camera:
-        result = camera.scan(data)
+        return camera.scan(data)
+
+
+def test_rendered_scan_matches_the_analytic_heightmap() -> None:
+    result = _scan_boxes(BOXES)
     error = np.abs(result.heightmap - _analytic(CONTAINER))
     within = (error <= CONTAINER.cell_z).mean()
     assert within >= 0.98, f"only {within:.1%} of cells within one z cell (max {error.max():.4f})"
@@ -101,19 +107,8 @@ def test_rendered_scan_matches_the_analytic_heightmap() -> None:
 
 def test_occlusion_shadow_is_bounded_by_the_occluding_rays() -> None:
     """Floor hidden behind a tall tower gets the height of the rays over it, not the tower's."""
-    cell = build_cell(CONTAINER)
-    origin = cell.T_world_container[:3, 3]
-    x0, y0, x1, y1, top = 0.235, 0.135, 0.275, 0.175, 0.26
-    cell.spec.worldbody.add_geom(
-        name="tower", type=mujoco.mjtGeom.mjGEOM_BOX, size=[(x1 - x0) / 2, (y1 - y0) / 2, top / 2],
-        pos=[origin[0] + (x0 + x1) / 2, origin[1] + (y0 + y1) / 2, origin[2] + top / 2])
-    model = cell.spec.compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-    data.qpos[0] = np.pi / 2  # arm out of view
-    mujoco.mj_forward(model, data)
-    with ScanCamera(cell, model) as camera:
-        result = camera.scan(data)
+    top = 0.26
+    result = _scan_boxes([(0.235, 0.135, 0.275, 0.175, top)])
     shadow = ~result.observed
     shadow[:, :13] = shadow[:, 18:] = False  # the strip behind the tower (camera at x < tower)
     rows = np.flatnonzero(shadow.any(axis=1))
