@@ -80,6 +80,8 @@ class EpisodeState:
         buffer: names of the objects waiting in the buffer, in order.
         packed: names of the packed objects, in order.
         failed: names of the objects counted as failed, in order.
+        lost: those of ``failed`` the executor lost after the planner had placed them
+            (dropped, knocked over, set aside): they do not end the episode.
         plan_times: planning time of every decision so far in [s].
         heightmap: the container heightmap after the last step in [m].
     """
@@ -91,12 +93,13 @@ class EpisodeState:
     failed: tuple[str, ...]
     plan_times: tuple[float, ...]
     heightmap: np.ndarray = field(repr=False, compare=False)
+    lost: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         """JSON-ready record (without the heightmap, which is stored as an array)."""
         return {"steps": self.steps, "consumed": self.consumed, "buffer": list(self.buffer),
                 "packed": list(self.packed), "failed": list(self.failed),
-                "plan_times": list(self.plan_times)}
+                "lost": list(self.lost), "plan_times": list(self.plan_times)}
 
     @classmethod
     def from_dict(cls, record: dict, heightmap: np.ndarray) -> EpisodeState:
@@ -111,7 +114,8 @@ class EpisodeState:
                        packed=tuple(str(n) for n in record["packed"]),
                        failed=tuple(str(n) for n in record["failed"]),
                        plan_times=tuple(float(t) for t in record["plan_times"]),
-                       heightmap=np.asarray(heightmap, dtype=np.float32))
+                       heightmap=np.asarray(heightmap, dtype=np.float32),
+                       lost=tuple(str(n) for n in record.get("lost", ())))
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidInputError(f"episode state record is incomplete: {exc}") from None
 
@@ -166,12 +170,14 @@ def run_episode(
     packer: Packer | None = None,
     start: EpisodeState | None = None,
 ) -> EpisodeResult:
-    """Packs a sequence of objects until it is exhausted or K placements failed.
+    """Packs a sequence of objects until it is exhausted or K objects found no placement.
 
     Fixed order sees one object at a time and skips an object that does not fit (a failed
     placement). With a buffer (decreasing or controllable order) an object that does not fit
     stays buffered; when no buffered object fits, they all count as failed and the episode
-    ends, as in the public SDF-Pack code. An object lost during execution is a failure too.
+    ends, as in the public SDF-Pack code. An object lost during execution is a failed
+    placement too, but as in the paper ("stop ... if in total K objects cannot find a
+    feasible placement") only objects the planner could not place end the episode.
 
     Args:
         sequence: the arriving objects, in order.
@@ -206,10 +212,12 @@ def run_episode(
     steps: list[StepRecord] = []
     packed: list[ObjectShape] = [by_name[n] for n in start.packed]
     failed: list[str] = list(start.failed)
+    lost_in_execution: list[str] = list(start.lost)
     times: list[float] = list(start.plan_times)
     limit = config.buffer_size
 
-    while len(failed) < limit and (max_objects is None or len(packed) < max_objects):
+    while (len(failed) - len(lost_in_execution) < limit
+           and (max_objects is None or len(packed) < max_objects)):
         while len(buffer) < config.capacity and queue:
             buffer.append(queue.popleft())
         if not buffer:
@@ -237,10 +245,12 @@ def run_episode(
                 packed.append(shape)
             else:
                 failed.append(shape.name)
+                lost_in_execution.append(shape.name)
         state = EpisodeState(
             steps=start.steps + len(steps) + 1, consumed=len(sequence) - len(queue),
             buffer=tuple(s.name for s in buffer), packed=tuple(s.name for s in packed),
-            failed=tuple(failed), plan_times=tuple(times), heightmap=heightmap)
+            failed=tuple(failed), plan_times=tuple(times), heightmap=heightmap,
+            lost=tuple(lost_in_execution))
         record = StepRecord(
             step=start.steps + len(steps),
             buffer=names,

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from planner.episode import ExecutionOutcome, GeometricExecutor, run_episode
+from planner.episode import EpisodeState, ExecutionOutcome, GeometricExecutor, run_episode
 from planner.feasibility import apply_placement
 from planner.metrics import compute_metrics
 from planner.packer import Packer, PackerConfig
@@ -197,19 +199,44 @@ class _LosingExecutor(GeometricExecutor):
         return super().execute(shape, placement, proposal)
 
 
-def test_lost_objects_count_as_failures(container, make_box):
+def test_lost_objects_count_as_failures_but_do_not_end_the_episode(container, make_box):
     seq = [make_box(4, 4, 0.04, name=f"b{i}") for i in range(10)]
     result = run_episode(seq, container, _config("dblf", "fixed", buffer_size=2),
                          executor=_LosingExecutor())
-    assert result.packed == ("b0", "b2")
-    assert result.failed == ("b1", "b3")
-    assert [s.success for s in result.steps] == [True, False, True, False]
+    # K=2, yet 5 losses: only objects the planner cannot place end an episode (the paper).
+    assert result.packed == ("b0", "b2", "b4", "b6", "b8")
+    assert result.failed == ("b1", "b3", "b5", "b7", "b9")
+    assert [s.success for s in result.steps] == [True, False] * 5
     assert result.steps[1].failed_objects == ("b1",)
     assert result.steps[1].placement is not None
     assert result.steps[1].outcome.info == {"lost": "b1"}
+    assert result.steps[-1].state.lost == result.failed
     assert result.metrics.success_rate == 0.5
     np.testing.assert_array_equal(result.steps[1].outcome.heightmap,
                                   result.steps[1].proposal.heightmap)
+
+
+def test_unplaceable_objects_still_end_an_episode_with_losses(container, make_box):
+    small = [make_box(4, 4, 0.04, name=f"b{i}") for i in range(4)]
+    huge = [make_box(30, 30, 0.29, name=f"slab{i}") for i in range(3)]
+    seq = [*small, *huge, make_box(4, 4, 0.04, name="late")]
+    result = run_episode(seq, container, _config("dblf", "fixed", buffer_size=2),
+                         executor=_LosingExecutor())
+    assert result.packed == ("b0", "b2")
+    assert result.steps[-1].state.lost == ("b1", "b3")
+    assert result.failed == ("b1", "b3", "slab0", "slab1")  # K=2 unplaceable: stop
+    assert "late" not in result.packed + result.failed
+
+
+def test_episode_state_round_trip_keeps_lost_objects(container, make_box):
+    seq = [make_box(4, 4, 0.04, name=f"b{i}") for i in range(4)]
+    result = run_episode(seq, container, _config("dblf", "fixed", buffer_size=2),
+                         executor=_LosingExecutor())
+    state = result.steps[-1].state
+    again = EpisodeState.from_dict(json.loads(json.dumps(state.to_dict())), state.heightmap)
+    assert again == state and again.lost == ("b1", "b3")
+    legacy = {k: v for k, v in state.to_dict().items() if k != "lost"}  # runs before "lost"
+    assert EpisodeState.from_dict(legacy, state.heightmap).lost == ()
 
 
 def test_episode_is_deterministic(container, make_box):

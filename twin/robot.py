@@ -43,7 +43,8 @@ class RobotParams:
     """Pick-and-place settings.
 
     Attributes:
-        approach_height: tool height above a grasp or place pose before descending in [m].
+        approach_height: tool height above the object's top before descending onto its
+            suction point (into a mug: down through the opening) in [m].
         transit_clearance: gap between the held object's bottom and the rim in transit [m].
         place_clearance: the object is released this far above its planned rest height [m].
         max_slip: held-object displacement that counts as lost suction in [m].
@@ -226,9 +227,11 @@ class RobotExecutor(PhysicsExecutor):
         """Approaches, descends onto the suction point, attaches and lifts (as high as the
         transit needs, or as the arm reaches above the staging table)."""
         grasp = self._suction_world(index)
-        up = np.array([0.0, 0.0, self.robot.approach_height])
+        # Hover above the object's top, not above the suction point: into a mug or bowl the
+        # spot lies deep inside, and a hover at spot height sweeps the cup into the rim.
+        hover = max(grasp[2], self._top_world(index)) + self.robot.approach_height
         resting = self.data.body(self.bodies[index]).xmat.reshape(3, 3)[:, 2].copy()
-        self.arm.move_to(grasp + up, 0.0)
+        self.arm.move_to([grasp[0], grasp[1], hover], 0.0)
         self.arm.move_straight(grasp + [0, 0, 0.001], 0.0)
         up_now = self.data.body(self.bodies[index]).xmat.reshape(3, 3)[:, 2]
         tilted = math.degrees(math.acos(float(np.clip(resting @ up_now, -1.0, 1.0))))
@@ -240,6 +243,12 @@ class RobotExecutor(PhysicsExecutor):
         self.arm.move_straight(self._lift_target(index, grasp), 0.0)
         if self.suction.lost:
             raise SuctionError(self.suction.lost)
+
+    def _top_world(self, index: int) -> float:
+        """World height [m] of the highest point of object ``index``'s hulls."""
+        body = self.data.body(self.bodies[index])
+        points = np.concatenate([np.asarray(h.vertices) for h in self.objects[index].hulls])
+        return float((points @ body.xmat.reshape(3, 3).T + body.xpos)[:, 2].max())
 
     def _lift_target(self, index: int, grasp: np.ndarray) -> np.ndarray:
         """Where to lift a grasped object: high enough to carry it over the rim, else the
