@@ -7,10 +7,11 @@ from dataclasses import replace
 import mujoco
 import numpy as np
 import pytest
-from test_physics import assert_realised, convex_objects
+from test_physics import ConvexObject, assert_realised, convex_objects
 
 from planner.container import ContainerSpec
 from planner.episode import run_episode
+from planner.meshgen import TriangleMesh, box
 from planner.packer import PackerConfig
 from planner.rasterize import shape_from_mesh
 from twin.robot import RobotExecutor
@@ -72,5 +73,54 @@ def test_a_pick_that_finds_the_object_knocked_over_fails_clearly() -> None:
         executor.arm.on_step = knock
         with pytest.raises(SuctionError, match="knocked the object over"):
             executor._pick(0)
+    finally:
+        executor.close()
+
+
+def _open_pot(outer: float = 0.08, wall: float = 0.006, height: float = 0.10) -> ConvexObject:
+    """A square pot, opening up, suction spot on its floor inside (a mug's pose)."""
+    def piece(w: float, d: float, h: float, x: float, y: float, z: float) -> TriangleMesh:
+        mesh = box(w, d, h)
+        offset = np.array([x, y, z]) - [w / 2, d / 2, 0.0] - mesh.vertices.min(axis=0) * [1, 1, 0]
+        return TriangleMesh(mesh.vertices + offset, mesh.faces)
+
+    half = (outer - wall) / 2
+    hulls = (piece(outer, outer, wall, 0, 0, 0),
+             piece(wall, outer, height, -half, 0, 0), piece(wall, outer, height, half, 0, 0),
+             piece(outer - 2 * wall, wall, height, 0, -half, 0),
+             piece(outer - 2 * wall, wall, height, 0, half, 0))
+    volume = sum(h.volume for h in hulls)
+    visual = TriangleMesh(np.concatenate([h.vertices for h in hulls]),
+                          np.concatenate([h.faces + 8 * i for i, h in enumerate(hulls)]))
+    return ConvexObject("pot", hulls, 700.0 * volume, np.array([0.0, 0.0, height / 3]), visual,
+                        (0.8, 0.3, 0.2), np.array([0.0, 0.0, wall]))
+
+
+def test_a_pick_into_an_open_vessel_comes_down_through_its_opening() -> None:
+    container = ContainerSpec()
+    pot = _open_pot()
+    executor = RobotExecutor([pot], container)
+    try:
+        executor.reset(container)
+        executor._stage(0)
+        body = executor.data.body(executor.bodies[0])
+        start, tool_path = body.xpos.copy(), []
+        record = executor.arm.on_step
+
+        def watch() -> None:
+            tool_path.append(executor.data.site("panda/tool/tool_site").xpos.copy())
+            record()
+
+        executor.arm.on_step = watch
+        executor._pick(0)  # raises if the cup tipped the pot over on the way in
+        tool_path = np.array(tool_path)
+        top = start[2] + 0.10
+        below_rim = tool_path[tool_path[:, 2] < top + 0.005]
+        assert len(below_rim) > 0  # it did go down into the pot
+        # ... only inside the opening (the cup is 21 mm in radius, the opening 68 mm wide)
+        assert np.abs(below_rim[:, :2] - start[:2]).max() < 0.034 - 0.021
+        assert executor.suction.held == executor.bodies[0]
+        assert body.xpos[2] > start[2] + 0.05  # lifted, still level
+        assert body.xmat[8] > np.cos(np.radians(3))
     finally:
         executor.close()
