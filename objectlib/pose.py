@@ -7,7 +7,9 @@ projects into), scored by what a packing robot needs::
 
 * probability: trimesh's quasi-static probability of landing on that facet.
 * suction: ``exp(-d / (size / 4))`` for a reachable flat suction spot at xy distance ``d``
-  from the centre of mass, 0.05 without one (see :func:`_flat_spot`).
+  from the centre of mass, :data:`NO_SPOT_FACTOR` without one (see :func:`_flat_spot`): a
+  robot that cannot pick the object cannot pack it, so any pickable pose wins (an espresso
+  cup whose floor is as narrow as the suction cup rests upside down, on its flat bottom).
 * opening: ``exp(-trapped / TRAPPED_SCALE)`` with ``trapped`` the cavity volume under the
   object that its own convex hull closes off from below (between the hull's and the
   object's bottom surfaces), as a fraction of the bounding box: a bowl, mug or cup upside
@@ -45,6 +47,13 @@ FLAT_TOLERANCE = 0.002
 REACH_TOLERANCE = 0.005
 """How far [m] the surface may rise above the suction spot within the suction cup's radius
 (the bellows give that much; a wall within the cup's reach blocks it)."""
+
+REACH_MARGIN = 0.004
+"""Room [m] the suction cup needs beyond its radius to come down into a cavity: the arm's
+tracking error and the collision hulls, which bulge a few millimetres into a cavity."""
+
+NO_SPOT_FACTOR = 1e-6
+"""Score factor of a pose without a reachable flat suction spot (see the module docstring)."""
 
 FILE_POSE_BONUS = 2.0
 """Score factor of the file's own orientation when it is stable."""
@@ -187,8 +196,8 @@ def _flat_spot(mesh: TriangleMesh, grid: _TopGrid, radius: float, tool_radius: f
 
     A spot is flat if the top surface varies by at most :data:`FLAT_TOLERANCE` over the
     suction disc of ``radius`` [m], and reachable if nothing within ``tool_radius`` [m] (the
-    suction cup) rises more than :data:`REACH_TOLERANCE` above it, so the cup can come
-    straight down onto it, also into an open bowl or mug wide enough for it.
+    suction cup) plus :data:`REACH_MARGIN` rises more than :data:`REACH_TOLERANCE` above it,
+    so the cup can come straight down onto it, also into an open bowl or mug wide enough.
     """
     from scipy import ndimage
 
@@ -198,8 +207,8 @@ def _flat_spot(mesh: TriangleMesh, grid: _TopGrid, radius: float, tool_radius: f
     disc = _disc(radius, grid.step)
     spread = ndimage.maximum_filter(filled, footprint=disc, mode="constant", cval=-1e3) - \
         ndimage.minimum_filter(filled, footprint=disc, mode="constant", cval=-1e3)
-    above = ndimage.maximum_filter(filled, footprint=_disc(max(tool_radius, radius), grid.step),
-                                   mode="constant", cval=-1e3) - filled
+    reach = _disc(max(tool_radius + REACH_MARGIN, radius), grid.step)
+    above = ndimage.maximum_filter(filled, footprint=reach, mode="constant", cval=-1e3) - filled
     ok = covered & (spread <= FLAT_TOLERANCE) & (above <= REACH_TOLERANCE)
     if not ok.any():
         return None
@@ -294,7 +303,7 @@ def _measure(mesh: TriangleMesh, rotation: np.ndarray, probability: float, from_
 
 def _score(c: _Candidate, least_under_top: float) -> float:
     size = max(float(c.mesh.extents[:2].min()), 1e-6)
-    suction = math.exp(-c.spot[1] / (0.25 * size)) if c.spot else 0.05
+    suction = math.exp(-c.spot[1] / (0.25 * size)) if c.spot else NO_SPOT_FACTOR
     opening = math.exp(-c.trapped / TRAPPED_SCALE)
     compact = (least_under_top / max(c.volume_under_top, 1e-12)) ** COMPACT_POWER
     steady = min(1.0, max(0.01, c.tilt_rise / STEADY_RISE))

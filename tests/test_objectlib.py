@@ -17,6 +17,7 @@ from rich.console import Console
 from objectlib.cache import ObjectCache
 from objectlib.layouts import discover
 from objectlib.pipeline import builtin_entries, import_entries, import_folder
+from objectlib.pose import choose_pose
 from objectlib.records import ImportOptions, ImportSummary
 from planner.catalog import builtin_catalog, builtin_shapes
 from planner.container import ContainerSpec
@@ -196,6 +197,20 @@ def test_open_vessels_rest_opening_up(tmp_path: Path) -> None:
         height = obj.mesh.extents[2]
         assert obj.com[2] < 0.45 * height, name  # opening up: the mass is low
         assert obj.suction_point[2] < 0.3 * height, name  # the cup reaches the inner bottom
+
+
+def test_a_cup_too_narrow_for_the_suction_cup_rests_upside_down() -> None:
+    """The espresso cup's floor (42 mm inside) leaves the 21 mm cup no room to come down:
+    only its flat bottom can be picked, so it rests on its rim; the wider mug stays up."""
+    options = ImportOptions()
+    for name, upside_down in (("espresso_cup", True), ("mug", False)):
+        mesh = next(e.mesh for e in builtin_catalog() if e.name == name)
+        pose = choose_pose(mesh, options.container, None, options.suction_radius,
+                           options.tool_radius, name)
+        height = pose.mesh.extents[2]
+        assert (pose.transform[2, 2] < 0) == upside_down, name
+        assert (pose.suction_point[2] > 0.9 * height) == upside_down, name
+        assert not any("suction" in w for w in pose.warnings), pose.warnings
 
 
 def test_lying_can_stands_up_and_balls_roll(tmp_path: Path) -> None:
