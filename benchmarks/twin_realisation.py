@@ -76,6 +76,21 @@ def _executions(run_dir: Path) -> list[dict]:
             if s.get("execution") and "position_drift" in s["execution"]]
 
 
+def _failures(run_dir: Path) -> dict[str, int]:
+    """Placements the planner made that were not carried out, counted by why."""
+    run = json.loads((run_dir / "run.json").read_text())
+    counts = {"pick": 0, "set aside": 0, "transit": 0, "other": 0}
+    for step in run["steps"]:
+        error = (step.get("execution") or {}).get("error")
+        if error is None:
+            continue
+        kind = ("pick" if error.startswith("pick failed") else
+                "set aside" if error.startswith("set aside") else
+                "transit" if error.startswith("dropped in transit") else "other")
+        counts[kind] += 1
+    return counts
+
+
 def _volume(run_dir: Path) -> float:
     return json.loads((run_dir / "metrics.json").read_text())["packed_volume"]
 
@@ -84,7 +99,8 @@ def _table(mode: str, jobs: list[Job], geometric: dict[tuple[str, int], Path]) -
     table = Table(title=f"{mode} mode vs geometric, built-in objects, "
                         f"{len({j.seed for j in jobs})} sequences")
     for column in ("method", "placed", "≤1cm&5°", "drift p50", "p95", "max [mm]",
-                   "tilt p95 [°]", "left", "wall hits", "vol. twin/geo"):
+                   "tilt p95 [°]", "left", "wall hits", "picks failed", "set aside",
+                   "lost in transit", "vol. twin/geo"):
         table.add_column(column, justify="right")
     for method in dict.fromkeys(j.method for j in jobs):
         runs = [j for j in jobs if j.method == method]
@@ -94,11 +110,15 @@ def _table(mode: str, jobs: list[Job], geometric: dict[tuple[str, int], Path]) -
         within = (drift <= DRIFT_LIMIT * 1000) & (tilt <= TILT_LIMIT)
         twin = sum(_volume(j.run_dir) for j in runs)
         geo = sum(_volume(geometric[(method, j.seed)]) for j in runs)
+        failures = [_failures(j.run_dir) for j in runs]
+        failed = {k: sum(f[k] for f in failures) for k in failures[0]}
         table.add_row(method, str(len(infos)), f"{within.mean():.1%}",
                       f"{np.median(drift):.1f}", f"{np.percentile(drift, 95):.1f}",
                       f"{drift.max():.1f}", f"{np.percentile(tilt, 95):.1f}",
                       str(sum(not i["in_container"] for i in infos)),
                       str(sum(i.get("arm_wall_contacts", 0) > 0 for i in infos)),
+                      str(failed["pick"]), str(failed["set aside"]),
+                      str(failed["transit"] + failed["other"]),
                       f"{twin / geo:.3f}" if geo > 0 else "n/a")
     return table
 
@@ -135,8 +155,13 @@ def _timings(jobs: list[Job]) -> Table:
     """Seconds per executed placement, split as the executors record them."""
     totals: dict[str, float] = {"plan": 0.0}
     executed = 0
+    episodes: list[tuple[float, int]] = []  # (wall seconds, placements) of each episode
     for job in jobs:
-        for step in json.loads((job.run_dir / "run.json").read_text())["steps"]:
+        steps = json.loads((job.run_dir / "run.json").read_text())["steps"]
+        wall = json.loads((job.run_dir / "metrics.json").read_text()).get("wall_time")
+        if wall is not None:
+            episodes.append((wall, sum(bool(s.get("execution")) for s in steps)))
+        for step in steps:
             totals["plan"] += step["timings"]["total"]
             execution = step.get("execution") or {}
             executed += bool(execution)
@@ -147,6 +172,10 @@ def _timings(jobs: list[Job]) -> Table:
     table.add_column("mean [s]", justify="right")
     for key, value in totals.items():
         table.add_row(key, f"{value / max(executed, 1):.2f}")
+    if episodes:
+        longest = max(episodes)
+        table.add_row("episode wall time, mean", f"{np.mean([e[0] for e in episodes]):.0f}")
+        table.add_row(f"episode wall time, max ({longest[1]} placements)", f"{longest[0]:.0f}")
     return table
 
 

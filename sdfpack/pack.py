@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -164,6 +165,7 @@ def _meta(
 def run_pack(args: argparse.Namespace, console: Console) -> int:
     """Runs one packing episode (or continues one) and writes its run directory; returns the
     exit code."""
+    started = time.perf_counter()
     if getattr(args, "resume", False):
         args = resumed_args(args)
     if args.mode not in MODES:
@@ -235,6 +237,8 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     metrics = result.metrics.to_dict()
     metrics.update(_drift_summary([s["execution"] for s in writer.steps
                                    if s.get("execution")]))
+    # set-up, episode and records, without the video (since the resume, for a resumed run)
+    metrics["wall_time"] = time.perf_counter() - started
     writer.finish(metrics)
     _print_summary(console, result, Path(args.out))
     if args.video:
@@ -261,8 +265,6 @@ def _start_live_view(args: argparse.Namespace, console: Console):
 
 def _linger(app, seconds: float, console: Console) -> None:
     """Keeps the live viewer up after the episode: ``seconds`` (< 0: until Ctrl-C)."""
-    import time
-
     app.refresh()
     try:
         if seconds < 0:

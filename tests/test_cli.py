@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +24,10 @@ def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
 
 def test_pack_writes_a_complete_run_directory(tmp_path: Path) -> None:
     out = tmp_path / "run"
+    started = time.perf_counter()
     result = run_cli("pack", "--mode", "geometric", "--method", "sdf", "--order", "controllable",
                      "--length", "20", "--seed", "3", "--out", str(out))
+    elapsed = time.perf_counter() - started
     assert result.returncode == 0, result.stderr
     assert "packed volume" in result.stdout
     run = read_run(out)
@@ -42,6 +45,7 @@ def test_pack_writes_a_complete_run_directory(tmp_path: Path) -> None:
     assert any(k.startswith("cost_b") for k in first)
     last = run.step_arrays(len(run.steps) - 1)
     assert np.isclose(last["heightmap_after"].max(), run.metrics["max_height"])
+    assert 0.0 < run.metrics["wall_time"] < elapsed
     # Every file is complete JSON (atomic writes leave no temporary files behind).
     assert not list(out.rglob("*.tmp"))
     json.loads((out / "metrics.json").read_text())
