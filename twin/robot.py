@@ -31,6 +31,7 @@ from twin.motion import ArmController
 from twin.physics import ObjectModel, PhysicsExecutor, SettleParams
 from twin.rehearsal import RehearsalParams, candidate_pool
 from twin.suction import Suction, SuctionError, add_suction_welds
+from twin.tool_room import tool_has_room
 
 TOOL_BODY = "panda/tool/suction_tool"
 CUP_GEOM = "panda/tool/cup_collision"
@@ -83,6 +84,8 @@ class RobotExecutor(PhysicsExecutor):
             if self.model.body(self.model.geom_bodyid[g]).name == TOOL_BODY}
         self.ik.solve = self.stopwatch.wrap("ik", self.ik.solve)
         self.suction = Suction(self.model, TOOL_BODY, CUP_GEOM)
+        self._cup_radius = float(self.model.geom(CUP_GEOM).size[0])
+        self._heightmap: np.ndarray | None = None  # the scan the current plan was made on
         self.arm = ArmController(self.model, self.data, self.ik, ARM_JOINTS,
                                  on_step=self._record)
 
@@ -139,6 +142,7 @@ class RobotExecutor(PhysicsExecutor):
                  proposal: Proposal) -> ExecutionOutcome:
         index = self._arrival(shape.name)
         body = self.bodies[index]
+        self._heightmap = proposal.heightmap
         self._stage(index)
         ranked = candidate_pool(shape, self.cell.container, placement, proposal)
         chosen, rehearsal = self._rehearsed(index, ranked, lambda c: self._reachable(index, c))
@@ -283,14 +287,24 @@ class RobotExecutor(PhysicsExecutor):
 
     def _solve_place(self, index: int, placement: Placement) -> np.ndarray:
         """Joint targets over the container for ``placement``, after checking that the whole
-        descent is reachable (raises UnreachableError)."""
+        descent is reachable and the cup finds room between walls and neighbours
+        (:func:`twin.tool_room.tool_has_room`; raises UnreachableError)."""
+        if self._heightmap is not None:
+            grasp = np.asarray(placement.position) + rotation_z(placement.yaw) @ np.asarray(
+                self.objects[index].suction_point, dtype=float)
+            if not tool_has_room(self._heightmap, self.cell.container, (grasp[0], grasp[1]),
+                                 grasp[2] + self.robot.place_clearance, self._cup_radius):
+                raise UnreachableError("no room for the suction cup between the walls and "
+                                       "the neighbours at this pose")
         transit, release = self._place_poses(index, placement)
         q_transit = self.ik.solve(tool_target(transit, placement.yaw), self.arm.target)
         self.ik.solve(tool_target(release, placement.yaw), q_transit)
         return q_transit
 
     def _reachable(self, index: int, placement: Placement) -> bool:
-        """Whether the arm can carry object ``index`` down to ``placement``."""
+        """Whether the arm can carry object ``index`` down to ``placement``: the cup finds
+        room between walls and neighbours (:func:`twin.tool_room.tool_has_room`) and the IK
+        reaches the whole descent."""
         try:
             self._solve_place(index, placement)
         except UnreachableError:
