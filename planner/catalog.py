@@ -114,6 +114,12 @@ def _cup(bottom_d: float, top_d: float, h: float, wall: float, base: float) -> T
     return _vessel([(rb - 0.002, 0.0), (rb, 0.002), (rt, h)], wall, base)
 
 
+def _upside_down(mesh: TriangleMesh) -> TriangleMesh:
+    """The mesh turned over (half a turn about x), back on the floor."""
+    flip = np.diag([1.0, -1.0, -1.0])  # a proper rotation: faces keep their orientation
+    return _normalized(TriangleMesh(mesh.vertices @ flip.T, mesh.faces))
+
+
 def _bowl(foot_d: float, top_d: float, h: float, wall: float, base: float) -> TriangleMesh:
     """Bowl with an elliptic outer wall from a flat foot to a vertical rim [m]."""
     rb, rt = foot_d / 2, top_d / 2
@@ -272,8 +278,9 @@ _SPECS: tuple[_Spec, ...] = (
      "ceramic mug without handle"),
     ("paper_cup", "cup", lambda: _cup(0.060, 0.090, 0.115, 0.0015, 0.003), (0.95, 0.95, 0.95),
      700.0, "12 oz paper cup"),
-    ("espresso_cup", "cup", lambda: _cup(0.050, 0.062, 0.056, 0.004, 0.007), (0.95, 0.95, 0.95),
-     2300.0, ""),
+    ("espresso_cup", "cup",
+     lambda: _upside_down(_cup(0.050, 0.062, 0.056, 0.004, 0.007)), (0.95, 0.95, 0.95), 2300.0,
+     "upside down: its 42 mm floor leaves a 21 mm suction cup no room, its bottom is flat"),
     ("glass_tumbler", "cup", lambda: _cup(0.065, 0.078, 0.100, 0.003, 0.012),
      (0.85, 0.92, 0.95), 2500.0, ""),
     ("yogurt_cup", "cup",

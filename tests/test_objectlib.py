@@ -22,7 +22,7 @@ from objectlib.records import ImportOptions, ImportSummary
 from planner.catalog import builtin_catalog, builtin_shapes
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
-from planner.meshgen import extrude
+from planner.meshgen import TriangleMesh, extrude
 from sdfpack.objects_cli import add_objects_arguments, run_objects
 
 SHARED = Path("/work/shared/objects")
@@ -201,14 +201,17 @@ def test_open_vessels_rest_opening_up(tmp_path: Path) -> None:
 
 def test_a_cup_too_narrow_for_the_suction_cup_rests_upside_down() -> None:
     """The espresso cup's floor (42 mm inside) leaves the 21 mm cup no room to come down:
-    only its flat bottom can be picked, so it rests on its rim; the wider mug stays up."""
+    only its flat bottom can be picked, so it rests on its rim; the wider mug stays up.
+    Both are fed opening up (the catalogue keeps the espresso cup upside down already)."""
     options = ImportOptions()
     for name, upside_down in (("espresso_cup", True), ("mug", False)):
         mesh = next(e.mesh for e in builtin_catalog() if e.name == name)
+        if name == "espresso_cup":
+            mesh = TriangleMesh(mesh.vertices @ _FLIP_X.T, mesh.faces)
         pose = choose_pose(mesh, options.container, None, options.suction_radius,
                            options.tool_radius, name)
         height = pose.mesh.extents[2]
-        assert (pose.transform[2, 2] < 0) == upside_down, name
+        assert (pose.mesh.centroid[2] > 0.5 * height) == upside_down, name  # base on top
         assert (pose.suction_point[2] > 0.9 * height) == upside_down, name
         assert not any("suction" in w for w in pose.warnings), pose.warnings
 
