@@ -14,6 +14,7 @@ from planner.episode import run_episode
 from planner.meshgen import TriangleMesh, box
 from planner.packer import PackerConfig
 from planner.rasterize import shape_from_mesh
+from twin.cell import Cell, wrist_collision_geoms
 from twin.robot import RobotExecutor
 from twin.suction import CUP_HOLDING_FORCE, SuctionError
 
@@ -120,7 +121,39 @@ def test_a_pick_into_an_open_vessel_comes_down_through_its_opening() -> None:
         # ... only inside the opening (the cup is 21 mm in radius, the opening 68 mm wide)
         assert np.abs(below_rim[:, :2] - start[:2]).max() < 0.034 - 0.021
         assert executor.suction.held == executor.bodies[0]
+        assert not executor.suction.touching(executor.data)  # hangs free from the cup
         assert body.xpos[2] > start[2] + 0.05  # lifted, still level
         assert body.xmat[8] > np.cos(np.radians(3))
+    finally:
+        executor.close()
+
+
+def test_contacts_of_the_tool_with_a_wall_are_counted() -> None:
+    container = ContainerSpec()
+    box = convex_objects()[2]
+    executor = RobotExecutor([box], container)
+    try:
+        executor.reset(container)
+        executor._stage(0)
+        model, data = executor.model, executor.data
+        executor._record()
+        assert executor._arm_wall_contacts == 0
+        # find an arm posture that drives the tool or wrist into a wall (MuJoCo's contacts)
+        walls = {model.geom(n).id for n in Cell.WALL_GEOMS}
+        tool = model.body("panda/tool/suction_tool").id
+        arm = set(wrist_collision_geoms(model)) | {
+            g for g in range(model.ngeom) if model.geom_bodyid[g] == tool}
+        rng, adr = np.random.default_rng(0), executor.arm.qpos_adr
+        low, high = model.jnt_range[model.jnt_qposadr.searchsorted(adr)].T
+        for _ in range(2000):
+            data.qpos[adr] = rng.uniform(low, high)
+            mujoco.mj_forward(model, data)
+            pairs = [{a, b} for a, b in zip(data.contact.geom1, data.contact.geom2, strict=True)]
+            if any(p & walls and p & arm for p in pairs):
+                break
+        else:
+            pytest.fail("no posture drove the arm into a wall")
+        executor._record()
+        assert executor._arm_wall_contacts > 0
     finally:
         executor.close()

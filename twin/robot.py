@@ -75,13 +75,13 @@ class RobotExecutor(PhysicsExecutor):
         self._arm_wall_contacts = 0
         self._max_load = 0.0
         self._carrying = False  # vacuum checked from the lift to the start of the descent
-        self._wall_ids: set[int] = set()
-        self._arm_ids: set[int] = set()
+        self._wall_mask = self._arm_mask = np.zeros(0, dtype=bool)  # per geom, set below
         super().__init__(objects, container, layout, settle, self.robot.record_rate, rehearsal)
-        self._wall_ids = {self.model.geom(n).id for n in Cell.WALL_GEOMS}
-        self._arm_ids = set(wrist_collision_geoms(self.model)) | {
-            g for g in range(self.model.ngeom)
-            if self.model.body(self.model.geom_bodyid[g]).name == TOOL_BODY}
+        self._wall_mask = np.zeros(self.model.ngeom, dtype=bool)
+        self._wall_mask[[self.model.geom(n).id for n in Cell.WALL_GEOMS]] = True
+        tool = self.model.body(TOOL_BODY).id
+        self._arm_mask = self.model.geom_bodyid == tool
+        self._arm_mask[list(wrist_collision_geoms(self.model))] = True
         self.ik.solve = self.stopwatch.wrap("ik", self.ik.solve)
         self.suction = Suction(self.model, TOOL_BODY, CUP_GEOM)
         self._cup_radius = float(self.model.geom(CUP_GEOM).size[0])
@@ -101,10 +101,11 @@ class RobotExecutor(PhysicsExecutor):
         if self._carrying and self.suction.held is not None:
             self.suction.check_vacuum(self.data)
             self._max_load = max(self._max_load, self.suction.seal_load(self.data))
-        for c in self.data.contact[:self.data.ncon]:
-            pair = {int(c.geom1), int(c.geom2)}
-            if pair & self._wall_ids and pair & self._arm_ids:
-                self._arm_wall_contacts += 1
+        if self.data.ncon and self._wall_mask.size:
+            first, second = self.data.contact.geom1, self.data.contact.geom2
+            wall, arm = self._wall_mask, self._arm_mask
+            hits = (wall[first] & arm[second]) | (wall[second] & arm[first])
+            self._arm_wall_contacts += int(hits.sum())
         super()._record()
 
     # -- episode --------------------------------------------------------------------------

@@ -163,13 +163,14 @@ class Suction:
         """Whether the held object is in contact with anything but the tool."""
         if self.held is None:
             return False
+        if data.ncon == 0:
+            return False
         held = self.model.body(self.held).id
-        bodies = self.model.geom_bodyid
-        for c in data.contact[:data.ncon]:
-            pair = (bodies[c.geom1], bodies[c.geom2])
-            if held in pair and self.tool not in pair:
-                return True
-        return False
+        first = self.model.geom_bodyid[data.contact.geom1]  # one entry per active contact
+        second = self.model.geom_bodyid[data.contact.geom2]
+        mine = (first == held) | (second == held)
+        with_tool = (first == self.tool) | (second == self.tool)
+        return bool(np.any(mine & ~with_tool))
 
     def check_vacuum(self, data: mujoco.MjData) -> bool:
         """Drops the held object when, hanging free, its load (low-pass filtered with
