@@ -8,7 +8,6 @@ contacts on its own spot far below the cell until it is placed, so the model com
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -28,8 +27,10 @@ from planner.shapes import ObjectShape
 from twin.bodies import add_object_body, apply_physics_options
 from twin.camera import ScanCamera
 from twin.cell import Cell, CellLayout, build_cell
+from twin.realisation import Realisation, measure_realisation
 from twin.rehearsal import RehearsalParams, candidate_pool, choose_candidate
 from twin.settle import check_warnings
+from twin.stopwatch import Stopwatch
 from twin.symmetry import ball_centre
 
 PARKING_Z = -20.0  # [m] height of the parking spots
@@ -67,63 +68,6 @@ class SettleParams:
     angular_tolerance: float = 5e-2
     hold_time: float = 0.1
     max_speed: float = 20.0
-
-
-@dataclass(frozen=True)
-class Realisation:
-    """How a placement came out: predicted vs settled pose.
-
-    Attributes:
-        position_drift: distance between planned and settled object origin in [m] (of the
-            centre for a ball, see :mod:`twin.symmetry`).
-        tilt: angle between the object's z axis and the container's z in [rad] (0 for a ball:
-            every rotation of a ball fills the same space).
-        yaw_error: settled yaw minus planned yaw, wrapped to [-pi, pi] in [rad] (0 for a ball).
-        in_container: the object rests inside the container walls and below the rim.
-        settle_time: simulated time until rest in [s].
-        stable: the simulation stayed finite and slow.
-    """
-
-    position_drift: float
-    tilt: float
-    yaw_error: float
-    in_container: bool
-    settle_time: float
-    stable: bool
-
-    def to_dict(self) -> dict:
-        """JSON-ready record."""
-        return {k: float(v) if isinstance(v, float) else v for k, v in self.__dict__.items()}
-
-
-def _yaw(quat: np.ndarray) -> float:
-    w, x, y, z = quat
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
-class Stopwatch:
-    """Accumulates wall-clock seconds per category (``ik``, ``render``, ...)."""
-
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-
-    def wrap(self, category: str, function):
-        """Returns ``function`` timed into ``category``."""
-
-        def timed(*args, **kwargs):
-            start = time.perf_counter()
-            try:
-                return function(*args, **kwargs)
-            finally:
-                self.seconds[category] = self.seconds.get(category, 0.0) + \
-                    time.perf_counter() - start
-
-        return timed
-
-    def take(self) -> dict[str, float]:
-        """The totals so far, then starts over."""
-        totals, self.seconds = self.seconds, {}
-        return totals
 
 
 class PhysicsExecutor:
@@ -407,18 +351,9 @@ class PhysicsExecutor:
     def _realisation(self, index: int, planned_world: np.ndarray, planned_yaw: float,
                      settle_time: float, stable: bool) -> Realisation:
         body = self.data.body(self.bodies[index])
-        rotation = body.xmat.reshape(3, 3)
         T = self.cell.T_world_container
-        inside = self._inside(index)
-        centre = self._ball_centres[index]
-        if centre is not None:  # a ball: only where its centre went matters (twin.symmetry)
-            planned_centre = planned_world + T[:3, :3] @ rotation_z(planned_yaw) @ centre
-            drift = float(np.linalg.norm(body.xpos + rotation @ centre - planned_centre))
-            tilt = yaw_error = 0.0
-        else:
-            drift = float(np.linalg.norm(body.xpos - planned_world))
-            tilt = float(math.acos(np.clip(rotation[2, 2], -1.0, 1.0)))
-            yaw_error = (_yaw(body.xquat) - planned_yaw + math.pi) % (2 * math.pi) - math.pi
-        return Realisation(position_drift=drift, tilt=tilt, yaw_error=float(yaw_error),
-                           in_container=inside and stable, settle_time=float(settle_time),
-                           stable=stable)
+        return measure_realisation(
+            body.xpos, body.xmat.reshape(3, 3), planned_world,
+            T[:3, :3] @ rotation_z(planned_yaw), self._ball_centres[index],
+            in_container=self._inside(index) and stable, settle_time=settle_time,
+            stable=stable)
