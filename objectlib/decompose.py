@@ -10,14 +10,25 @@ Pipeline of :func:`decompose`:
 3. The pieces' hulls are merged, cheapest added volume first, while their total stays
    within the tolerance, and further (with a :class:`DecompositionWarning`) while there are
    more than ``params.max_hulls``.
+4. Adaptive hull budget (``planes`` only): if the hulls then still exceed the mesh volume
+   by more than ``params.retry_tolerance``, steps 2-3 run again with the cap
+   ``params.retry_max_hulls`` and the better result is kept. Objects within
+   ``retry_tolerance`` at ``max_hulls`` keep exactly the hulls they get without the retry,
+   so the extra simulation cost is spent only on the thin-walled ones (YCB cups, mug,
+   clamps, lego brick, skillet lid).
 
 Why ``planes`` is the default: on the 58 shared YCB scans CoACD (even with a reduced tree
 search) took 3-70 s per non-convex object, 916 s of CPU for the set, and at a 32-hull cap 15
 objects stayed more than 15 % above their mesh volume. CoACD minimises a collision-aware
 concavity (a distance), not volume: the cups came out at 1.6-1.9x their volume at 32 hulls,
 the mug at 1.2x even uncapped (86 hulls). The plane splitter works on volume directly, takes
-1-31 s per non-convex object and is deterministic; 48 of the 58 reach 15 % within 96 hulls
-(56 within 256). See benchmarks/RESULTS.md, "Object import".
+1-31 s per non-convex object and is deterministic; 48 of the 58 reach 15 % within 96 hulls,
+56 with the adaptive budget (the other 8 retry with up to 256). The YCB bowl and plate
+(0.9-1.0 mm scanned walls) stay over: the hull of a curved patch of a thin wall is thicker
+than the wall by about half the patch's sagitta, so the excess falls only as 1/hulls: the
+plane splitter reaches 1.30x / 1.28x at 384 hulls, and compact Voronoi surface patches
+holding both sides of the wall (tried, not kept: no better per hull) 1.16x / 1.21x only
+at 1000. See benchmarks/RESULTS.md, "Object import".
 """
 
 from __future__ import annotations
@@ -43,7 +54,7 @@ __all__ = ["METHODS", "DecompositionError", "DecompositionParams", "Decompositio
 METHODS: tuple[str, ...] = ("planes", "coacd")
 """Decomposition methods: volume-driven plane splitting, or CoACD."""
 
-ALGORITHM_VERSION = 2
+ALGORITHM_VERSION = 3
 """Bumped whenever the pipeline around the splitters changes results (part of :meth:`key`)."""
 
 SPLIT_SHARE = 0.5
@@ -72,7 +83,8 @@ class DecompositionParams:
         max_hulls: largest number of hulls returned, in [1, 1024]. The default 96 bounds the
             simulation cost (one object with 256 hulls steps about twice as slowly); thin
             shells (YCB cups, mug, clamps: 2-5 mm walls) need 170-256 hulls to reach the
-            tolerance, most objects far fewer.
+            tolerance and get them from the retry (``retry_max_hulls``), most objects far
+            fewer.
         threshold: CoACD concavity threshold [fraction of the bounding box diagonal], in
             [0.01, 1] (``coacd`` only).
         preprocess_resolution: CoACD manifold-preprocessing voxel resolution [cells per
@@ -85,6 +97,11 @@ class DecompositionParams:
         timeout: wall-clock budget of one decomposition [s], in (0, 3600]: CoACD's child
             process is killed after it; the plane splitter stops cutting and merges.
         seed: random seed of CoACD's tree search (>= 0).
+        retry_tolerance: ``planes`` only: hulls exceeding the mesh volume by more than this
+            [fraction] at ``max_hulls`` are made again with up to ``retry_max_hulls``, in
+            [0, 1].
+        retry_max_hulls: hull cap of that retry, in [1, 1024]; at most ``max_hulls``
+            disables it.
     """
 
     method: str = "planes"
@@ -96,6 +113,8 @@ class DecompositionParams:
     max_hull_vertices: int = 256
     timeout: float = 120.0
     seed: int = 0
+    retry_tolerance: float = 0.15
+    retry_max_hulls: int = 256
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -110,6 +129,8 @@ class DecompositionParams:
         _check_number(self, "max_hull_vertices", 4, 1024, integer=True)
         _check_number(self, "timeout", 0.0, 3600.0, integer=False, open_lo=True)
         _check_number(self, "seed", 0, 2**31 - 1, integer=True)
+        _check_number(self, "retry_tolerance", 0.0, 1.0, integer=False)
+        _check_number(self, "retry_max_hulls", 1, 1024, integer=True)
 
     def key(self) -> dict:
         """Settings that determine the result, as a JSON-ready dict for cache hashing.
@@ -120,6 +141,10 @@ class DecompositionParams:
         key.pop("timeout")
         key["volume_tolerance"] = float(key["volume_tolerance"])
         key["threshold"] = float(key["threshold"])
+        key["retry_tolerance"] = float(key["retry_tolerance"])
+        if self.method != "planes" or self.retry_max_hulls <= self.max_hulls:
+            key.pop("retry_tolerance")  # no retry: these settings change nothing
+            key.pop("retry_max_hulls")
         key["algorithm"] = ALGORITHM_VERSION
         if self.method == "coacd":
             key["mcts"] = [MCTS_NODES, MCTS_ITERATIONS, MCTS_MAX_DEPTH]
@@ -278,12 +303,12 @@ def merge_hulls(parts: list[np.ndarray], max_hulls: int, budget: float) -> list[
 # ----------------------------------------------------------------------------- public API
 
 
-def _pieces(mesh: TriangleMesh, params: DecompositionParams, deadline: float
-            ) -> list[np.ndarray]:
+def _pieces(mesh: TriangleMesh, params: DecompositionParams, deadline: float,
+            max_hulls: int) -> list[np.ndarray]:
     """Point sets of the convex pieces of ``params.method``, before merging."""
     if params.method == "planes":
         return split_pieces(mesh, SPLIT_SHARE * params.volume_tolerance,
-                            SPLIT_PIECES * params.max_hulls, deadline)
+                            SPLIT_PIECES * max_hulls, deadline)
     parts = run_coacd(mesh, params.threshold, params.preprocess_resolution,
                       params.resolution, params.seed, params.timeout)
     for part in parts:
@@ -293,11 +318,11 @@ def _pieces(mesh: TriangleMesh, params: DecompositionParams, deadline: float
 
 
 def _final_hulls(parts: list[np.ndarray], mesh: TriangleMesh, whole: TriangleMesh,
-                 params: DecompositionParams) -> list[TriangleMesh]:
+                 params: DecompositionParams, max_hulls: int) -> list[TriangleMesh]:
     """Merged, vertex-reduced hulls, degenerate ones dropped, with a sanity check."""
     volume = mesh.volume
     budget = (1.0 + params.volume_tolerance) * volume
-    merged = merge_hulls(parts, params.max_hulls, budget)
+    merged = merge_hulls(parts, max_hulls, budget)
     hulls = [h for p in merged if (h := reduced_hull(p, params.max_hull_vertices)) is not None
              and h.volume > MIN_PART_FRACTION * volume]
     if not hulls:
@@ -308,14 +333,14 @@ def _final_hulls(parts: list[np.ndarray], mesh: TriangleMesh, whole: TriangleMes
             f"{params.method} returned implausible parts: total hull volume {total:.3g} m^3 "
             f"vs the mesh's convex hull {whole.volume:.3g} m^3"
         )
-    if total > budget * (1.0 + 1e-9):
-        warnings.warn(
-            f"{len(hulls)} hulls ({params.method}) exceed the mesh volume by "
-            f"{100.0 * (total / volume - 1.0):.0f} % (tolerance "
-            f"{100.0 * params.volume_tolerance:.0f} %, cap {params.max_hulls} hulls)",
-            DecompositionWarning, stacklevel=3,
-        )
     return hulls
+
+
+def _hulls(mesh: TriangleMesh, whole: TriangleMesh, params: DecompositionParams,
+           deadline: float, max_hulls: int) -> list[TriangleMesh]:
+    """Pieces of ``params.method`` merged down to at most ``max_hulls`` hulls."""
+    return _final_hulls(_pieces(mesh, params, deadline, max_hulls), mesh, whole, params,
+                        max_hulls)
 
 
 def decompose(mesh: TriangleMesh, params: DecompositionParams = DecompositionParams()
@@ -352,10 +377,24 @@ def decompose(mesh: TriangleMesh, params: DecompositionParams = DecompositionPar
     if whole.volume <= (1.0 + params.volume_tolerance) * volume:
         return (whole,)
     deadline = time.monotonic() + params.timeout
-    parts = _pieces(mesh, params, deadline)
+    cap = params.max_hulls
+    hulls = _hulls(mesh, whole, params, deadline, cap)
+    total = sum(h.volume for h in hulls)
+    if (params.method == "planes" and params.retry_max_hulls > cap
+            and total > (1.0 + params.retry_tolerance) * volume
+            and time.monotonic() < deadline):
+        retry = _hulls(mesh, whole, params, deadline, params.retry_max_hulls)
+        if sum(h.volume for h in retry) < total:
+            hulls, cap, total = retry, params.retry_max_hulls, sum(h.volume for h in retry)
     if time.monotonic() > deadline:
         warnings.warn(f"decomposition stopped cutting at the {params.timeout:g} s timeout",
                       DecompositionWarning, stacklevel=2)
-    hulls = _final_hulls(parts, mesh, whole, params)
+    if total > (1.0 + params.volume_tolerance) * volume * (1.0 + 1e-9):
+        warnings.warn(
+            f"{len(hulls)} hulls ({params.method}) exceed the mesh volume by "
+            f"{100.0 * (total / volume - 1.0):.0f} % (tolerance "
+            f"{100.0 * params.volume_tolerance:.0f} %, cap {cap} hulls)",
+            DecompositionWarning, stacklevel=2,
+        )
     hulls.sort(key=lambda h: h.volume, reverse=True)
     return tuple(hulls)

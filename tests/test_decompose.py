@@ -37,20 +37,17 @@ YCB = Path("/work/shared/objects/ycb")
 CONTAINER = ContainerSpec()
 TOLERANCE = DecompositionParams().volume_tolerance
 
-OVER_TOLERANCE_AT_96_HULLS = {
+OVER_TOLERANCE = {
     "024_bowl": "1.0 mm mean wall: every hull bridges the curvature of its patch",
     "029_plate": "0.9 mm mean wall",
-    "025_mug": "5 mm wall and handle",
-    "028_skillet_lid": "4 mm shell with a knob",
-    "051_large_clamp": "ribbed 4-5 mm frame",
-    "052_extra_large_clamp": "ribbed 4-5 mm frame",
-    "065_a_cups": "2 mm tapered shell",
-    "065_d_cups": "2 mm tapered shell",
-    "065_h_cups": "1.9 mm tapered shell",
-    "073_a_lego_duplo": "hollow brick with thin inner tubes",
 }
-"""YCB objects whose hulls exceed the mesh volume by more than 15 % at the 96-hull cap
-(measured; see benchmarks/RESULTS.md "Object import"). They need ~200-250 hulls."""
+"""YCB objects whose hulls exceed the mesh volume by more than 15 % even with the adaptive
+budget (256 hulls: bowl 1.42x, plate 1.39x; 384 hulls: 1.30x / 1.28x). At the 96-hull cap
+eight more were over (mug, skillet lid, two clamps, three cups, lego brick); they now
+retry with up to ``retry_max_hulls`` (see benchmarks/RESULTS.md "Object import")."""
+
+MAX_HULLS_ANY_OBJECT = 384
+"""No object may need more hulls than this (simulation cost)."""
 
 
 def _l_prism() -> TriangleMesh:
@@ -177,8 +174,27 @@ def test_planes_timeout_merges_what_it_has() -> None:
 def test_cap_warns_when_over_tolerance() -> None:
     mesh = _tube()
     with pytest.warns(DecompositionWarning, match="exceed the mesh volume"):
-        hulls = decompose(mesh, DecompositionParams(max_hulls=2))
+        hulls = decompose(mesh, DecompositionParams(max_hulls=2, retry_max_hulls=2))
     assert len(hulls) <= 2
+
+
+def test_adaptive_budget_retries_only_objects_over_the_retry_tolerance() -> None:
+    tube = _tube()
+    with pytest.warns(DecompositionWarning, match="cap 4 hulls"):
+        capped = decompose(tube, DecompositionParams(max_hulls=4, retry_max_hulls=4))
+    assert hull_volume_ratio(tube, capped) > 1.15  # four hulls cannot follow the ring
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DecompositionWarning)  # the retry reaches the target
+        hulls = decompose(tube, DecompositionParams(max_hulls=4, retry_max_hulls=48))
+    assert 4 < len(hulls) <= 48
+    assert 1.0 - 1e-6 <= hull_volume_ratio(tube, hulls) <= 1.0 + TOLERANCE
+    # Within the retry tolerance at the first cap: exactly the hulls made without a retry.
+    mesh = _l_prism()
+    plain = decompose(mesh, DecompositionParams(retry_max_hulls=1))
+    adaptive = decompose(mesh, DecompositionParams(retry_max_hulls=1024))
+    assert len(plain) == len(adaptive)
+    for a, b in zip(plain, adaptive, strict=True):
+        np.testing.assert_array_equal(a.vertices, b.vertices)
 
 
 @pytest.mark.parametrize(("field", "value"), [
@@ -187,6 +203,8 @@ def test_cap_warns_when_over_tolerance() -> None:
     ("max_hulls", 0), ("max_hulls", 2.5), ("max_hulls", True), ("max_hulls", 5000),
     ("preprocess_resolution", 5), ("resolution", 10), ("max_hull_vertices", 3),
     ("timeout", 0.0), ("timeout", -1.0), ("timeout", math.inf), ("seed", -1),
+    ("retry_tolerance", -0.5), ("retry_tolerance", math.nan), ("retry_max_hulls", 0),
+    ("retry_max_hulls", 2000), ("retry_max_hulls", 1.5),
 ])
 def test_invalid_params(field: str, value: object) -> None:
     with pytest.raises(InvalidInputError, match=field):
@@ -198,6 +216,9 @@ def test_params_key_is_json_and_ignores_timeout() -> None:
     assert json.dumps(a.key(), sort_keys=True) == json.dumps(b.key(), sort_keys=True)
     assert a.key() != DecompositionParams(max_hulls=32).key()
     assert a.key() != DecompositionParams(method="coacd").key()
+    assert a.key() != DecompositionParams(retry_max_hulls=384).key()
+    no_retry = DecompositionParams(max_hulls=256, retry_tolerance=0.5).key()
+    assert no_retry == DecompositionParams(max_hulls=256).key()  # retry off: not in the key
 
 
 def test_bad_inputs() -> None:
@@ -225,9 +246,10 @@ def test_agreement_detects_wrong_frame() -> None:
 @pytest.mark.slow
 @pytest.mark.skipif(not (YCB / "manifest.json").exists(), reason="shared YCB meshes missing")
 def test_ycb_hull_quality() -> None:
-    """Every shared YCB object: hull volume within 15 % (except the listed thin shells),
-    planner heightmaps (rasterised from the hulls) within one z cell of the hulls on >= 95 %
-    of the footprint cells. Uses the default cache (shared with the physics test)."""
+    """Every shared YCB object: hull volume within 15 % (except the listed thin shells) with
+    at most 384 hulls, planner heightmaps (rasterised from the hulls) within one z cell of
+    the hulls on >= 95 % of the footprint cells. Uses the default cache (shared with the
+    physics test)."""
     entries, _ = discover(YCB)
     summary = import_entries(entries, ImportOptions(), ObjectCache(), workers=2)
     assert not summary.skipped
@@ -239,9 +261,10 @@ def test_ycb_hull_quality() -> None:
         rows.append(f"{name:28s} {len(obj.hulls):3d} {ratio:6.3f} {agreement:6.3f} "
                     f"{mesh_agreement:6.3f}")
         within = abs(ratio - 1.0) <= 0.15
-        if within == (name in OVER_TOLERANCE_AT_96_HULLS) or agreement < 0.95:
-            failures.append(f"{name}: ratio {ratio:.3f}, agreement {agreement:.3f}, "
-                            f"listed as over tolerance: {name in OVER_TOLERANCE_AT_96_HULLS}")
+        if within == (name in OVER_TOLERANCE) or agreement < 0.95 or \
+                len(obj.hulls) > MAX_HULLS_ANY_OBJECT:
+            failures.append(f"{name}: {len(obj.hulls)} hulls, ratio {ratio:.3f}, agreement "
+                            f"{agreement:.3f}, listed as over tolerance: {name in OVER_TOLERANCE}")
     print("\nname hulls volume-ratio agreement(hull shape) agreement(mesh shape)")
     print("\n".join(rows))
     assert not failures, "\n".join(failures)

@@ -40,7 +40,9 @@ class RehearsalParams:
         max_time: settling time of one rehearsal in [s].
         veto: when even the best rehearsal missed by more than this many tolerances, the
             object is not placed at all (set aside, a failed placement) rather than placed
-            where it will fall.
+            where it will fall. 1.6 tolerances is just under what the realisation benchmark
+            calls a miss (1 cm = 2 drift tolerances, 5 deg = 1.67 tilt tolerances): the twin
+            does not execute a placement its own rehearsal predicts to miss.
     """
 
     enabled: bool = True
@@ -49,7 +51,7 @@ class RehearsalParams:
     max_drift: float = 0.005
     max_tilt_deg: float = 3.0
     max_time: float = 1.0
-    veto: float = 2.0
+    veto: float = 1.6
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_candidates, int) or self.max_candidates < 1:
