@@ -31,6 +31,9 @@ def test_robot_episode_places_every_object_within_a_centimetre() -> None:
         executor.close()
     for step in assert_realised(result, len(objects)):
         assert step.outcome.info["arm_wall_contacts"] == 0, step.outcome.info
+        timings = step.outcome.info["timings"]  # what the benchmark splits the time into
+        assert {"ik", "render", "rehearse", "physics"} <= set(timings), timings
+        assert all(t > 0 for t in timings.values()), timings
     assert len(times) == len(frames) > 30 * 5  # seconds of arm motion at 30 Hz
     assert np.all(np.diff(times) > 0)
 

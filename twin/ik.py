@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from planner.errors import PlannerError
+from twin.stopwatch import Stopwatch
 
 R_TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
 """Tool-site orientation with the cup facing straight down (site z = world -z)."""
@@ -65,7 +66,7 @@ class ArmIK:
 
     def __init__(self, model: mujoco.MjModel, tool_site: str, rest_q: Sequence[float],
                  wall_geoms: Sequence[str | int] = (), arm_geoms: Sequence[str | int] = (),
-                 params: IKParams | None = None) -> None:
+                 params: IKParams | None = None, stopwatch: Stopwatch | None = None) -> None:
         """Sets up tasks and limits.
 
         Args:
@@ -75,11 +76,13 @@ class ArmIK:
             wall_geoms: container geoms the arm must not touch.
             arm_geoms: arm and tool collision geoms checked against ``wall_geoms``.
             params: solver settings.
+            stopwatch: solving time is added to its ``ik`` category (benchmarks).
         """
         if any(model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE for j in range(model.njnt)):
             raise PlannerError("ArmIK needs an arm-only model: it has free joints")
         self.model = model
         self.params = params or IKParams()
+        self.stopwatch = stopwatch or Stopwatch()
         self.configuration = mink.Configuration(model)
         self.tool_site = tool_site
         self.frame_task = mink.FrameTask(tool_site, "site", position_cost=1.0,
@@ -115,12 +118,13 @@ class ArmIK:
                 ``q_start`` nor from the rest posture (a second start escapes the local
                 minima a joint or wall limit can hold the first in).
         """
-        try:
-            return self._solve_from(T_world_tool, q_start)
-        except UnreachableError:
-            if np.allclose(q_start, self.rest_q):
-                raise
-            return self._solve_from(T_world_tool, self.rest_q)
+        with self.stopwatch.measure("ik"):
+            try:
+                return self._solve_from(T_world_tool, q_start)
+            except UnreachableError:
+                if np.allclose(q_start, self.rest_q):
+                    raise
+                return self._solve_from(T_world_tool, self.rest_q)
 
     def _solve_from(self, T_world_tool: np.ndarray, q_start: Sequence[float]) -> np.ndarray:
         p = self.params

@@ -22,7 +22,7 @@ from planner.feasibility import apply_placement
 from planner.meshgen import TriangleMesh, rotation_z
 from planner.packer import Proposal
 from planner.placement import Placement
-from planner.scan import fuse_prediction
+from planner.scan import ScanResult, fuse_prediction
 from planner.shapes import ObjectShape
 from twin.bodies import add_object_body, apply_physics_options
 from twin.camera import ScanCamera
@@ -92,6 +92,7 @@ class PhysicsExecutor:
         self.record_rate = record_rate
         self._frames: list[np.ndarray] = []
         self._frame_times: list[float] = []
+        self.stopwatch = Stopwatch()
         self.cell: Cell = build_cell(container or ContainerSpec(), layout)
         spec = self.cell.spec
         apply_physics_options(spec)
@@ -109,8 +110,6 @@ class PhysicsExecutor:
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.camera = ScanCamera(self.cell, self.model)
-        self.stopwatch = Stopwatch()
-        self.camera.scan = self.stopwatch.wrap("render", self.camera.scan)
         self._used: set[int] = set()
         self._placed: list[int] = []
         self._moving: int | None = None
@@ -155,6 +154,11 @@ class PhysicsExecutor:
         """Frees the renderer."""
         self.camera.close()
 
+    def _take_scan(self) -> ScanResult:
+        """Renders and back-projects the depth camera (timed as ``render``)."""
+        with self.stopwatch.measure("render"):
+            return self.camera.scan(self.data)
+
     def _qadr(self, index: int) -> int:
         return int(self.model.joint(f"{self.bodies[index]}/free").qposadr[0])
 
@@ -170,7 +174,7 @@ class PhysicsExecutor:
         self._used, self._placed, self._moving = set(), [], None
         for i in range(len(self.bodies)):
             self._activate(i, False)
-        return self.camera.scan(self.data).heightmap
+        return self._take_scan().heightmap
 
     def execute(self, shape: ObjectShape, placement: Placement,
                 proposal: Proposal) -> ExecutionOutcome:
@@ -213,7 +217,7 @@ class PhysicsExecutor:
         """Rescans the container; cells the camera cannot see take the planner's prediction
         (the proposal's heightmap with ``placed`` added), capped by the scan
         (:func:`planner.scan.fuse_prediction`)."""
-        scan = self.camera.scan(self.data)
+        scan = self._take_scan()
         predicted = proposal.heightmap if placed is None else apply_placement(
             proposal.heightmap, shape.orientations[placed.yaw_index], placed.ix, placed.iy,
             placed.z)
@@ -259,8 +263,11 @@ class PhysicsExecutor:
         """The candidate to execute and what rehearsing it found (see :mod:`twin.rehearsal`)."""
         if not self.rehearsal_params.enabled:
             return candidates[0], {}
-        timed = self.stopwatch.wrap("rehearse", self.rehearse)
-        return choose_candidate(candidates, lambda c: timed(index, c), self.rehearsal_params,
+        def timed(candidate: Placement) -> Realisation:
+            with self.stopwatch.measure("rehearse"):
+                return self.rehearse(index, candidate)
+
+        return choose_candidate(candidates, timed, self.rehearsal_params,
                                 self.cell.container.cell_xy, reachable)
 
     def snapshot(self) -> dict[str, np.ndarray]:

@@ -82,7 +82,6 @@ class RobotExecutor(PhysicsExecutor):
         tool = self.model.body(TOOL_BODY).id
         self._arm_mask = self.model.geom_bodyid == tool
         self._arm_mask[list(wrist_collision_geoms(self.model))] = True
-        self.ik.solve = self.stopwatch.wrap("ik", self.ik.solve)
         self.suction = Suction(self.model, TOOL_BODY, CUP_GEOM)
         self._cup_radius = float(self.model.geom(CUP_GEOM).size[0])
         self._heightmap: np.ndarray | None = None  # the scan the current plan was made on
@@ -92,7 +91,7 @@ class RobotExecutor(PhysicsExecutor):
     def _before_objects(self, cell: Cell) -> None:
         ik_model = cell.spec.compile()  # before objects: the IK never sees free bodies
         self.ik = ArmIK(ik_model, Cell.TOOL_SITE, HOME_QPOS, Cell.WALL_GEOMS,
-                        wrist_collision_geoms(ik_model))
+                        wrist_collision_geoms(ik_model), stopwatch=self.stopwatch)
 
     def _after_objects(self, cell: Cell) -> None:
         add_suction_welds(cell.spec, TOOL_BODY, self.bodies)
@@ -120,7 +119,7 @@ class RobotExecutor(PhysicsExecutor):
         for i in range(len(self.bodies)):
             self._activate(i, False)
         self.suction.release(self.data)
-        return self.camera.scan(self.data).heightmap
+        return self._take_scan().heightmap
 
     def restore(self, snapshot: dict[str, np.ndarray]) -> None:
         """Puts the scene back as :meth:`snapshot` saw it, the arm holding its posture."""
@@ -209,7 +208,7 @@ class RobotExecutor(PhysicsExecutor):
         mujoco.mj_forward(self.model, self.data)
         info["error"] = reason
         info["dropped_in_container"] = kept
-        return ExecutionOutcome(heightmap=self.camera.scan(self.data).heightmap, success=False,
+        return ExecutionOutcome(heightmap=self._take_scan().heightmap, success=False,
                                 info=info)
 
     def _stage(self, index: int) -> None:

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 
 class Stopwatch:
@@ -13,18 +13,15 @@ class Stopwatch:
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
 
-    def wrap(self, category: str, function: Callable[..., Any]) -> Callable[..., Any]:
-        """Returns ``function`` timed into ``category``."""
-
-        def timed(*args: Any, **kwargs: Any) -> Any:
-            start = time.perf_counter()
-            try:
-                return function(*args, **kwargs)
-            finally:
-                self.seconds[category] = self.seconds.get(category, 0.0) + \
-                    time.perf_counter() - start
-
-        return timed
+    @contextmanager
+    def measure(self, category: str) -> Iterator[None]:
+        """Adds the time spent in the ``with`` block to ``category``."""
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[category] = self.seconds.get(category, 0.0) + \
+                time.perf_counter() - start
 
     def take(self) -> dict[str, float]:
         """The totals so far, then starts over."""
