@@ -12,7 +12,8 @@ Pipeline of :func:`decompose`:
    more than ``params.max_hulls``.
 4. Adaptive hull budget (``planes`` only): if the hulls then still exceed the mesh volume
    by more than ``params.retry_tolerance``, steps 2-3 run again with the cap
-   ``params.retry_max_hulls`` and the better result is kept. Objects within
+   ``params.retry_max_hulls``, merging back to :data:`RETRY_MARGIN` under
+   ``retry_tolerance``, and the better result is kept. Objects within
    ``retry_tolerance`` at ``max_hulls`` keep exactly the hulls they get without the retry,
    so the extra simulation cost is spent only on the thin-walled ones (YCB cups, mug,
    clamps, lego brick, skillet lid).
@@ -63,6 +64,12 @@ rest on fewer hulls."""
 
 SPLIT_PIECES = 3
 """The plane splitter may make up to this many times ``max_hulls`` pieces before merging."""
+
+RETRY_MARGIN = 0.02
+"""The retry merges its pieces back while their total stays within ``retry_tolerance``
+minus this [fraction], not within ``volume_tolerance``: it only has to reach the target
+(on the YCB mug, skillet lid, lego brick and a cups 30 % fewer hulls than merging back to
+10 %)."""
 
 MIN_PART_FRACTION = 1e-5
 """Hulls with a volume below this fraction of the mesh volume are dropped as degenerate."""
@@ -318,10 +325,12 @@ def _pieces(mesh: TriangleMesh, params: DecompositionParams, deadline: float,
 
 
 def _final_hulls(parts: list[np.ndarray], mesh: TriangleMesh, whole: TriangleMesh,
-                 params: DecompositionParams, max_hulls: int) -> list[TriangleMesh]:
-    """Merged, vertex-reduced hulls, degenerate ones dropped, with a sanity check."""
+                 params: DecompositionParams, max_hulls: int, tolerance: float
+                 ) -> list[TriangleMesh]:
+    """Hulls merged within ``tolerance`` and ``max_hulls``, vertex-reduced, degenerate ones
+    dropped, with a sanity check."""
     volume = mesh.volume
-    budget = (1.0 + params.volume_tolerance) * volume
+    budget = (1.0 + tolerance) * volume
     merged = merge_hulls(parts, max_hulls, budget)
     hulls = [h for p in merged if (h := reduced_hull(p, params.max_hull_vertices)) is not None
              and h.volume > MIN_PART_FRACTION * volume]
@@ -337,10 +346,10 @@ def _final_hulls(parts: list[np.ndarray], mesh: TriangleMesh, whole: TriangleMes
 
 
 def _hulls(mesh: TriangleMesh, whole: TriangleMesh, params: DecompositionParams,
-           deadline: float, max_hulls: int) -> list[TriangleMesh]:
+           deadline: float, max_hulls: int, tolerance: float) -> list[TriangleMesh]:
     """Pieces of ``params.method`` merged down to at most ``max_hulls`` hulls."""
     return _final_hulls(_pieces(mesh, params, deadline, max_hulls), mesh, whole, params,
-                        max_hulls)
+                        max_hulls, tolerance)
 
 
 def decompose(mesh: TriangleMesh, params: DecompositionParams = DecompositionParams()
@@ -377,23 +386,25 @@ def decompose(mesh: TriangleMesh, params: DecompositionParams = DecompositionPar
     if whole.volume <= (1.0 + params.volume_tolerance) * volume:
         return (whole,)
     deadline = time.monotonic() + params.timeout
-    cap = params.max_hulls
-    hulls = _hulls(mesh, whole, params, deadline, cap)
+    cap, tolerance = params.max_hulls, params.volume_tolerance
+    hulls = _hulls(mesh, whole, params, deadline, cap, tolerance)
     total = sum(h.volume for h in hulls)
     if (params.method == "planes" and params.retry_max_hulls > cap
             and total > (1.0 + params.retry_tolerance) * volume
             and time.monotonic() < deadline):
-        retry = _hulls(mesh, whole, params, deadline, params.retry_max_hulls)
+        loose = max(tolerance, params.retry_tolerance - RETRY_MARGIN)
+        retry = _hulls(mesh, whole, params, deadline, params.retry_max_hulls, loose)
         if sum(h.volume for h in retry) < total:
-            hulls, cap, total = retry, params.retry_max_hulls, sum(h.volume for h in retry)
+            hulls, total = retry, sum(h.volume for h in retry)
+            cap, tolerance = params.retry_max_hulls, loose
     if time.monotonic() > deadline:
         warnings.warn(f"decomposition stopped cutting at the {params.timeout:g} s timeout",
                       DecompositionWarning, stacklevel=2)
-    if total > (1.0 + params.volume_tolerance) * volume * (1.0 + 1e-9):
+    if total > (1.0 + tolerance) * volume * (1.0 + 1e-9):
         warnings.warn(
             f"{len(hulls)} hulls ({params.method}) exceed the mesh volume by "
             f"{100.0 * (total / volume - 1.0):.0f} % (tolerance "
-            f"{100.0 * params.volume_tolerance:.0f} %, cap {cap} hulls)",
+            f"{100.0 * tolerance:.0f} %, cap {cap} hulls)",
             DecompositionWarning, stacklevel=2,
         )
     hulls.sort(key=lambda h: h.volume, reverse=True)

@@ -36,7 +36,8 @@ def add_pack_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="sdf", help=f"one of {', '.join(HEURISTICS)}")
     parser.add_argument("--order", default="fixed", help=f"one of {', '.join(ORDERS)}")
     parser.add_argument(
-        "--buffer", type=int, default=5, help="buffer size K (also the failure limit)"
+        "--buffer", type=int, default=5,
+        help="buffer size K (an episode ends when K objects found no placement)"
     )
     parser.add_argument("--mode", default="geometric", help=f"one of {', '.join(MODES)}")
     parser.add_argument("--container", default="0.32x0.32x0.30", help="inner size WxDxH in metres")

@@ -14,6 +14,7 @@ import trimesh
 
 from objectlib.cache import ObjectCache
 from objectlib.decompose import (
+    RETRY_MARGIN,
     DecompositionError,
     DecompositionParams,
     DecompositionWarning,
@@ -187,7 +188,7 @@ def test_adaptive_budget_retries_only_objects_over_the_retry_tolerance() -> None
         warnings.simplefilter("error", DecompositionWarning)  # the retry reaches the target
         hulls = decompose(tube, DecompositionParams(max_hulls=4, retry_max_hulls=48))
     assert 4 < len(hulls) <= 48
-    assert 1.0 - 1e-6 <= hull_volume_ratio(tube, hulls) <= 1.0 + TOLERANCE
+    assert 1.0 - 1e-6 <= hull_volume_ratio(tube, hulls) <= 1.15 - RETRY_MARGIN + 1e-9
     # Within the retry tolerance at the first cap: exactly the hulls made without a retry.
     mesh = _l_prism()
     plain = decompose(mesh, DecompositionParams(retry_max_hulls=1))

@@ -1,0 +1,91 @@
+"""Where the twin's packed volume goes: planner shapes or execution?
+
+In physics and robot modes the planner plans with shapes rasterised from the collision hulls
+with a footprint clearance (``sdfpack.twin_setup.TWIN_CLEARANCE``); geometric mode plans with
+the objects' own shapes. This script packs the same built-in sequences (the seeds of
+``benchmarks.twin_realisation``) in geometric mode three times: with the objects' shapes,
+with the hull shapes, and with the hull shapes plus the clearance, so the volume the twin
+gives up to its shapes is told apart from what execution costs. With ``--runs DIR`` it adds
+the twin runs of that benchmark directory.
+
+Run from the repository root::
+
+    .venv/bin/python -m benchmarks.twin_shape_volume --seeds 20 --runs bench-twin
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from objectlib.cache import ObjectCache
+from objectlib.pipeline import builtin_entries, import_entries
+from objectlib.records import ImportOptions
+from planner.container import ContainerSpec
+from planner.episode import run_episode
+from planner.packer import PackerConfig
+from planner.sequences import DEFAULT_LENGTH, generate_sequences
+from planner.threads import limit_threads
+from sdfpack.objects import load_object_set
+from sdfpack.twin_setup import TWIN_CLEARANCE
+
+
+def main() -> None:
+    """Packs the sequences with each kind of shape and prints the volume table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--method", default="sdf")
+    parser.add_argument("--max-objects", type=int, default=35)
+    parser.add_argument("--runs", type=Path, default=None,
+                        help="a benchmarks.twin_realisation output folder to compare with")
+    args = parser.parse_args()
+    limit_threads(1)
+    container = ContainerSpec()
+    shapes = load_object_set("builtin", container).shapes
+    hulled = import_entries(builtin_entries(), ImportOptions(container=container, decompose=True),
+                            ObjectCache(), workers=1).objects
+
+    def hull_shapes(clearance: float) -> dict:
+        return {name: replace(hulled[name].planner_shape(
+                    container, tuple(o.yaw for o in s.orientations), clearance=clearance),
+                    metadata=s.metadata) for name, s in shapes.items()}
+
+    kinds = {"object shapes (geometric mode)": shapes, "hull shapes": hull_shapes(0.0),
+             f"hull shapes + {TWIN_CLEARANCE * 1000:.0f} mm clearance": hull_shapes(TWIN_CLEARANCE)}
+    totals = dict.fromkeys(kinds, 0.0)
+    twin_total, twin_seeds = 0.0, 0
+    for seed in range(args.seeds):
+        names = [s.name for s in generate_sequences(list(shapes), 1, DEFAULT_LENGTH, seed)
+                 .resolve(shapes, 0)]
+        for kind, by_name in kinds.items():
+            result = run_episode([by_name[n] for n in names], container,
+                                 PackerConfig(method=args.method), max_objects=args.max_objects)
+            # the packed objects' own volumes, whatever shape planned them
+            totals[kind] += sum(shapes[n].volume for n in result.packed)
+        if args.runs is not None:
+            for mode in ("robot", "physics"):
+                metrics = args.runs / f"{mode}_{args.method}_{seed:03d}" / "metrics.json"
+                if metrics.is_file():
+                    twin_total += json.loads(metrics.read_text())["packed_volume"]
+                    twin_seeds += 1
+                    break
+    reference = totals["object shapes (geometric mode)"]
+    table = Table(title=f"geometric packing of {args.seeds} built-in sequences, {args.method}")
+    table.add_column("planner shapes")
+    table.add_column("packed [cm³]", justify="right")
+    table.add_column("vs geometric mode", justify="right")
+    for kind, total in totals.items():
+        table.add_row(kind, f"{total * 1e6:,.0f}", f"{total / reference:.3f}")
+    if twin_seeds == args.seeds:
+        table.add_row(f"twin runs in {args.runs}", f"{twin_total * 1e6:,.0f}",
+                      f"{twin_total / reference:.3f}")
+    Console().print(table)
+
+
+if __name__ == "__main__":
+    main()
