@@ -24,7 +24,8 @@ objects stayed more than 15 % above their mesh volume. CoACD minimises a collisi
 concavity (a distance), not volume: the cups came out at 1.6-1.9x their volume at 32 hulls,
 the mug at 1.2x even uncapped (86 hulls). The plane splitter works on volume directly, takes
 1-31 s per non-convex object and is deterministic; 48 of the 58 reach 15 % within 96 hulls,
-56 with the adaptive budget (the other 8 retry with up to 256). The YCB bowl and plate
+56 with the adaptive budget (the other 10 retry with up to 256 hulls; eight of them then
+get 126-256 hulls at 1.13x, 065_h_cups 1.14x at the cap). The YCB bowl and plate
 (0.9-1.0 mm scanned walls) stay over: the hull of a curved patch of a thin wall is thicker
 than the wall by about half the patch's sagitta, so the excess falls only as 1/hulls: the
 plane splitter reaches 1.30x / 1.28x at 384 hulls, and compact Voronoi surface patches

@@ -21,6 +21,9 @@ projects into), scored by what a packing robot needs::
 * steadiness: ``min(1, rise / STEADY_RISE)`` (at least 0.01), with ``rise`` how much the
   centre of mass must climb to tilt the object by :data:`TILT_ANGLE` in its easiest
   direction (:func:`tilt_rise`): a pose that rolls away at a nudge is a poor place to put it.
+  A pose whose centre of mass sinks when tilted (``rise <= 0``: it is no rest at all) scores
+  :data:`UNSTABLE_FACTOR`, below any pose that rests (a YCB peach has a flat spot only on a
+  side it would roll off).
 
 The file's own orientation gets :data:`FILE_POSE_BONUS` when it is a stable pose (authored
 poses are kept unless another is clearly better). Poses that do not fit the container are
@@ -69,6 +72,9 @@ about half)."""
 
 TILT_ANGLE = math.radians(10.0)
 """Tilt [rad] of the steadiness test (see :func:`tilt_rise`)."""
+
+UNSTABLE_FACTOR = 1e-9
+"""Steadiness of a pose that does not rest (see the module docstring)."""
 
 STEADY_RISE = 0.002
 """Rise [m] of the centre of mass under :data:`TILT_ANGLE` from which a pose counts as fully
@@ -306,7 +312,8 @@ def _score(c: _Candidate, least_under_top: float) -> float:
     suction = math.exp(-c.spot[1] / (0.25 * size)) if c.spot else NO_SPOT_FACTOR
     opening = math.exp(-c.trapped / TRAPPED_SCALE)
     compact = (least_under_top / max(c.volume_under_top, 1e-12)) ** COMPACT_POWER
-    steady = min(1.0, max(0.01, c.tilt_rise / STEADY_RISE))
+    steady = min(1.0, max(0.01, c.tilt_rise / STEADY_RISE)) if c.tilt_rise > 0 \
+        else UNSTABLE_FACTOR
     bonus = FILE_POSE_BONUS if c.from_file else 1.0
     return c.probability * suction * opening * compact * steady * bonus
 

@@ -14,7 +14,7 @@ from planner.errors import InvalidInputError, PlannerError
 from planner.meshgen import TriangleMesh
 from planner.shapes import DEFAULT_YAWS, ObjectShape
 
-PIPELINE_VERSION = "objectlib-4"
+PIPELINE_VERSION = "objectlib-5"
 """Bumped whenever processing changes its output; part of every cache key."""
 
 SCALE_MODES: tuple[str, ...] = ("auto", "m", "cm", "mm")
