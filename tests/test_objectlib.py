@@ -216,6 +216,17 @@ def test_a_cup_too_narrow_for_the_suction_cup_rests_upside_down() -> None:
         assert not any("suction" in w for w in pose.warnings), pose.warnings
 
 
+@pytest.mark.skipif(not YCB.is_dir(), reason="../shared/objects/ycb is not here")
+def test_a_flat_spot_on_a_side_the_object_rolls_off_does_not_win() -> None:
+    """The YCB peach's only flat top spot is on a side whose centre of mass sinks when
+    tilted: it rests on its base instead (no flat spot, a warning)."""
+    peach = trimesh.load(YCB / "015_peach.obj", force="mesh")
+    pose = choose_pose(TriangleMesh(peach.vertices, peach.faces), ContainerSpec(), None,
+                       0.01, 0.021, "peach")
+    assert pose.tilt_rise > 0
+    assert any("no reachable flat" in w for w in pose.warnings)
+
+
 def test_lying_can_stands_up_and_balls_roll(tmp_path: Path) -> None:
     _catalog_mesh_file(tmp_path / "in" / "can.obj", "soda_can", _QUARTER_X)  # on its side
     _catalog_mesh_file(tmp_path / "in" / "ball.obj", "tennis_ball", np.eye(3))
