@@ -31,7 +31,7 @@ from twin.realisation import Realisation, measure_realisation
 from twin.rehearsal import RehearsalParams, candidate_pool, choose_candidate
 from twin.settle import check_warnings
 from twin.stopwatch import Stopwatch
-from twin.symmetry import ball_centre
+from twin.symmetry import ball_centre, revolution_axis
 
 PARKING_Z = -20.0  # [m] height of the parking spots
 PARKING_PITCH = 0.6  # [m] spacing of parking spots
@@ -114,6 +114,8 @@ class PhysicsExecutor:
         self._placed: list[int] = []
         self._moving: int | None = None
         self._ball_centres = [ball_centre(obj.visual) for obj in self.objects]
+        axes = {o.name: revolution_axis(o.visual) for o in {o.name: o for o in objects}.values()}
+        self._axes = [axes[obj.name] for obj in self.objects]
         self._collision = {i: [g for g in range(self.model.ngeom)
                                if self.model.geom_bodyid[g] == self.model.body(b).id
                                and self.model.geom_contype[g]]
@@ -363,4 +365,4 @@ class PhysicsExecutor:
             body.xpos, body.xmat.reshape(3, 3), planned_world,
             T[:3, :3] @ rotation_z(planned_yaw), self._ball_centres[index],
             in_container=self._inside(index) and stable, settle_time=settle_time,
-            stable=stable)
+            stable=stable, axis=self._axes[index])
