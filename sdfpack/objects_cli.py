@@ -33,8 +33,12 @@ def add_objects_arguments(parser: argparse.ArgumentParser) -> None:
     imp.add_argument("--no-hulls", action="store_true", help="skip the convex decomposition")
     imp.add_argument("--decomposer", default="planes", choices=METHODS,
                      help="convex decomposition: volume-driven plane cuts or CoACD")
-    imp.add_argument("--max-hulls", type=int, default=DecompositionParams().max_hulls,
-                     help="most collision hulls per object")
+    defaults = DecompositionParams()
+    imp.add_argument("--max-hulls", type=int, default=None,
+                     help=f"most collision hulls per object, a hard cap (default: "
+                          f"{defaults.max_hulls}, up to {defaults.retry_max_hulls} for an object "
+                          f"whose {defaults.max_hulls} exceed its volume by "
+                          f"{defaults.retry_tolerance:.0%})")
     imp.add_argument("--workers", type=int, default=2, help="processes for uncached objects")
     for p in (imp, sub.add_parser("list", help="list the last imported objects"),
               show := sub.add_parser("show", help="write a PNG of one object")):
@@ -66,8 +70,7 @@ def _import(args: argparse.Namespace, cache: ObjectCache, console: Console) -> i
     options = ImportOptions(container=ContainerSpec.parse(args.container), scale=args.scale,
                             density=args.density, face_budget=args.face_budget,
                             decompose=not args.no_hulls,
-                            decomposition=DecompositionParams(method=args.decomposer,
-                                                              max_hulls=args.max_hulls))
+                            decomposition=_decomposition(args.decomposer, args.max_hulls))
     entries, skipped = set_entries(args.source)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn())
@@ -153,3 +156,11 @@ def render_png(obj: ProcessedObject) -> bytes:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png")
     return buffer.getvalue()
+
+
+def _decomposition(method: str, max_hulls: int | None) -> DecompositionParams:
+    """Decomposition settings of ``--decomposer`` and ``--max-hulls`` (a given cap is hard:
+    no retry with more hulls)."""
+    if max_hulls is None:
+        return DecompositionParams(method=method)
+    return DecompositionParams(method=method, max_hulls=max_hulls, retry_max_hulls=max_hulls)

@@ -416,3 +416,13 @@ def test_mixed_sets_give_sequences_of_object_names(tmp_path: Path) -> None:
     names = {n for s in load_sequences(tmp_path / "seq.json").sequences for n in s}
     assert names <= set(loaded.shapes) and "my_crate" in json.loads(
         (tmp_path / "seq.json").read_text())["objects"]
+
+
+def test_a_max_hulls_given_on_the_command_line_is_a_hard_cap() -> None:
+    from objectlib.decompose import DecompositionParams
+    from sdfpack.objects_cli import _decomposition
+
+    assert _decomposition("planes", None) == DecompositionParams()  # adaptive default
+    capped = _decomposition("planes", 32)
+    assert capped.max_hulls == capped.retry_max_hulls == 32
+    assert capped.key() == DecompositionParams(max_hulls=32, retry_max_hulls=1).key()
