@@ -183,7 +183,7 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     for warning in loaded.warnings:
         console.print(f"[yellow]warning:[/] {warning}")
     sequence = _sequence(args, loaded.shapes)
-    executor = twin_executor(args, container, config, sequence, console)
+    executor = twin_executor(args, container, sequence, console)
     if executor is not None:
         sequence = twin_shapes(sequence, executor)
     meta = _meta(args, container, config, sequence)

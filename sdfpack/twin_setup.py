@@ -15,7 +15,6 @@ from objectlib.pipeline import import_entries
 from objectlib.records import ImportOptions
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
-from planner.packer import PackerConfig
 from planner.shapes import ObjectShape
 from sdfpack.objects import set_entries
 
@@ -40,12 +39,13 @@ def hulled_objects(args: argparse.Namespace, container: ContainerSpec, names: se
     return summary.objects
 
 
-def twin_executor(args: argparse.Namespace, container: ContainerSpec, config: PackerConfig,
-              sequence: list[ObjectShape], console: Console):
+def twin_executor(args: argparse.Namespace, container: ContainerSpec,
+                  sequence: list[ObjectShape], console: Console):
     """The twin executor of ``--mode physics|robot`` (None in geometric mode).
 
-    Every arrival that can be executed gets a body: at most ``max_objects`` packed plus K
-    failures plus what waits in the buffer.
+    Every arrival of the sequence gets a body: an object the twin loses (set aside, dropped)
+    does not end the episode, so no bound short of the sequence holds. Parked bodies are
+    weightless and collide with nothing (80 bodies step about 30 % slower than 41).
     """
     if args.mode == "geometric":
         return None
@@ -53,8 +53,6 @@ def twin_executor(args: argparse.Namespace, container: ContainerSpec, config: Pa
     from twin.robot import RobotExecutor
 
     count = len(sequence)
-    if args.max_objects is not None:
-        count = min(count, args.max_objects + config.buffer_size + config.capacity)
     hulled = hulled_objects(args, container, {s.name for s in sequence[:count]}, console)
     missing = sorted({s.name for s in sequence[:count]} - set(hulled))
     if missing:
