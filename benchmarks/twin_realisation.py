@@ -50,6 +50,7 @@ class Job:
 
 def _run(job: Job) -> Path:
     """Runs (or resumes, or reuses) one episode in this worker process."""
+    from objectlib.records import PIPELINE_VERSION
     from planner.threads import limit_threads
     from sdfpack.cli import main
 
@@ -57,7 +58,11 @@ def _run(job: Job) -> Path:
     run_json = job.run_dir / "run.json"
     quiet = io.StringIO()  # each episode's own summary would drown the benchmark's
     if run_json.is_file():
-        if json.loads(run_json.read_text()).get("status") == "finished":
+        run = json.loads(run_json.read_text())
+        if run.get("versions", {}).get("objectlib") != PIPELINE_VERSION:
+            raise RuntimeError(f"{job.run_dir} was recorded with another object library: "
+                               "use a new --out")
+        if run.get("status") == "finished":
             return job.run_dir
         args = ["pack", "--resume", "--out", str(job.run_dir)]
     else:
@@ -79,12 +84,14 @@ def _executions(run_dir: Path) -> list[dict]:
 def _failures(run_dir: Path) -> dict[str, int]:
     """Placements the planner made that were not carried out, counted by why."""
     run = json.loads((run_dir / "run.json").read_text())
-    counts = {"pick": 0, "set aside": 0, "transit": 0, "other": 0}
+    counts = {"pick": 0, "set aside": 0, "unreachable": 0, "transit": 0, "other": 0}
     for step in run["steps"]:
         error = (step.get("execution") or {}).get("error")
         if error is None:
             continue
         kind = ("pick" if error.startswith("pick failed") else
+                "unreachable" if "reaches no candidate" in error
+                or error.startswith("no candidate reachable") else
                 "set aside" if error.startswith("set aside") else
                 "transit" if error.startswith("dropped in transit") else "other")
         counts[kind] += 1
@@ -100,7 +107,7 @@ def _table(mode: str, jobs: list[Job], geometric: dict[tuple[str, int], Path]) -
                         f"{len({j.seed for j in jobs})} sequences")
     for column in ("method", "placed", "≤1cm&5°", "drift p50", "p95", "max [mm]",
                    "tilt p95 [°]", "left", "wall hits", "picks failed", "set aside",
-                   "lost in transit", "vol. twin/geo"):
+                   "unreachable", "lost in transit", "vol. twin/geo"):
         table.add_column(column, justify="right")
     for method in dict.fromkeys(j.method for j in jobs):
         runs = [j for j in jobs if j.method == method]
@@ -118,7 +125,7 @@ def _table(mode: str, jobs: list[Job], geometric: dict[tuple[str, int], Path]) -
                       str(sum(not i["in_container"] for i in infos)),
                       str(sum(i.get("arm_wall_contacts", 0) > 0 for i in infos)),
                       str(failed["pick"]), str(failed["set aside"]),
-                      str(failed["transit"] + failed["other"]),
+                      str(failed["unreachable"]), str(failed["transit"] + failed["other"]),
                       f"{twin / geo:.3f}" if geo > 0 else "n/a")
     return table
 

@@ -52,14 +52,23 @@ def test_the_first_good_candidate_wins_and_neighbours_of_bad_ones_are_skipped() 
 
 def test_when_nothing_rehearses_well_the_least_bad_reachable_candidate_is_kept() -> None:
     outcomes = {(0, 0): Result(0.0, 0.0, in_container=False), (5, 5): Result(0.02, 0.0),
-                (9, 9): Result(0.008, 0.0), (20, 20): Result(0.0, 0.0)}
+                (9, 9): Result(0.007, 0.0), (20, 20): Result(0.0, 0.0)}
     candidates = [_at(0, 0), _at(5, 5), _at(9, 9), _at(20, 20)]
     chosen, record = choose_candidate(candidates, lambda c: outcomes[(c.ix, c.iy)],
                                       RehearsalParams(), 0.01,
                                       reachable=lambda c: c.ix < 20)
-    assert (chosen.ix, chosen.iy) == (9, 9)
-    assert record == {"rehearsals": 3, "rehearsal_error": pytest.approx(1.6),
+    assert (chosen.ix, chosen.iy) == (9, 9)  # 1.4 tolerances: under the 1.6 veto
+    assert record == {"rehearsals": 3, "rehearsal_error": pytest.approx(1.4),
                       "rehearsal_passed": False}
+
+
+def test_an_object_the_arm_reaches_nowhere_is_set_aside_before_the_pick() -> None:
+    rehearsed = []
+    chosen, record = choose_candidate([_at(0, 0), _at(9, 9)],
+                                      lambda c: rehearsed.append(c) or Result(0.0, 0.0),
+                                      RehearsalParams(), 0.01, reachable=lambda c: False)
+    assert chosen is None and not rehearsed
+    assert record == {"rehearsals": 0, "rehearsal_passed": False, "reachable": False}
 
 
 def test_an_object_whose_every_rehearsal_fails_badly_is_not_placed() -> None:

@@ -206,11 +206,14 @@ class PhysicsExecutor:
                                       "timings": self.stopwatch.take()})
 
     def _set_aside(self, index: int, proposal: Proposal, rehearsal: dict) -> ExecutionOutcome:
-        """A failed placement without executing it: no candidate rehearsed well enough."""
+        """A failed placement without executing it: no candidate rehearsed well enough, or
+        the arm reaches none."""
         self._park(index)
         mujoco.mj_forward(self.model, self.data)
+        why = "the arm reaches no candidate pose" if rehearsal.get("reachable") is False \
+            else "no candidate rehearsed within the veto tolerance"
         info = {"body": self.bodies[index], **rehearsal, "set_aside": True,
-                "error": "set aside: no candidate rehearsed within the veto tolerance"}
+                "error": f"set aside: {why}"}
         return ExecutionOutcome(heightmap=self._scan(proposal, None, None), success=False,
                                 info={**info, "timings": self.stopwatch.take()})
 

@@ -118,7 +118,8 @@ def choose_candidate(candidates: list[Placement], rehearse: Callable[[Placement]
 
     When none does, the reachable candidate that missed least, unless it missed by more
     than ``params.veto`` tolerances: then None (do not place the object). When no candidate
-    is reachable, the first (executing it reports the failure).
+    is reachable: None with ``reachable: False`` in the record (without a ``reachable`` test,
+    the first candidate: executing it reports the failure).
 
     Returns:
         The candidate (or None) and a JSON-ready record: ``rehearsals`` (how many were
@@ -140,8 +141,11 @@ def choose_candidate(candidates: list[Placement], rehearse: Callable[[Placement]
         if miss <= 1.0:
             break
         failed.append(candidate)
-    if best is None:
-        return candidates[0], {"rehearsals": 0, "rehearsal_passed": False}
+    if best is None:  # nothing reachable: with a reachability test, do not even pick it
+        record = {"rehearsals": 0, "rehearsal_passed": False}
+        if reachable is not None:
+            return None, {**record, "reachable": False}
+        return candidates[0], record
     miss, chosen = best
     record = {"rehearsals": len(failed) + (miss <= 1.0),
               "rehearsal_error": miss if math.isfinite(miss) else None,

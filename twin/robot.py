@@ -119,11 +119,13 @@ class RobotExecutor(PhysicsExecutor):
         for i in range(len(self.bodies)):
             self._activate(i, False)
         self.suction.release(self.data)
+        self._heightmap = None
         return self._take_scan().heightmap
 
     def restore(self, snapshot: dict[str, np.ndarray]) -> None:
         """Puts the scene back as :meth:`snapshot` saw it, the arm holding its posture."""
         super().restore(snapshot)
+        self._heightmap = None
         self.suction.release(self.data)
         self.arm.target = self.data.ctrl[self.arm.actuators].copy()
 

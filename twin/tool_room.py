@@ -46,4 +46,4 @@ def tool_has_room(heightmap: np.ndarray, container: ContainerSpec, xy: tuple[flo
     dx = np.maximum(np.maximum(lo_x - x, x - (lo_x + cell)), 0.0)
     dy = np.maximum(np.maximum(lo_y - y, y - (lo_y + cell)), 0.0)
     under = dx[:, None] ** 2 + dy[None, :] ** 2 < reach**2
-    return bool(np.all(heightmap[under] <= cup_face_z))
+    return bool(np.all(heightmap[under] <= cup_face_z + 1e-6))  # float32 heights
