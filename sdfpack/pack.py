@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from objectlib.records import PIPELINE_VERSION
 from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, StepRecord, run_episode
 from planner.errors import InvalidInputError
@@ -154,6 +155,7 @@ def _meta(
         },
         "versions": {
             "sdfpack": version("sdfpack"),
+            "objectlib": PIPELINE_VERSION,
             "numpy": np.__version__,
             "torch": torch.__version__,
             "python": platform.python_version(),

@@ -37,6 +37,11 @@ def open_run(args: argparse.Namespace, meta: dict, executor):
     writer = RunWriter.resume(args.out)
     data = read_run(args.out)
     recorded = data.run
+    library = recorded.get("versions", {}).get("objectlib")
+    if library != meta["versions"]["objectlib"]:
+        raise RunDirError(f"run '{args.out}' was recorded with object library {library}, this "
+                          f"sdfpack has {meta['versions']['objectlib']}: its objects differ, "
+                          f"start a new run")
     if recorded.get("bodies") != meta.get("bodies") or \
             recorded.get("sequence") != meta["sequence"]:
         raise RunDirError(f"run '{args.out}' was recorded with other objects or bodies: "

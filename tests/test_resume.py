@@ -67,3 +67,9 @@ def test_resuming_a_finished_or_missing_run_is_a_clear_error(
     assert "already finished" in capsys.readouterr().err
     assert main(["pack", "--resume", "--out", str(tmp_path / "nothing")]) == 2
     assert "not a run directory" in capsys.readouterr().err
+    _crash_after(done, 1)  # a crashed run of an older object library: its objects differ
+    run = json.loads((done / "run.json").read_text())
+    run["versions"]["objectlib"] = "objectlib-1"
+    (done / "run.json").write_text(json.dumps(run))
+    assert main(["pack", "--resume", "--out", str(done)]) == 2
+    assert "object library objectlib-1" in capsys.readouterr().err
