@@ -24,7 +24,7 @@ $(STAMP): $(PY) pyproject.toml
 # The main job: a robot-mode SDF-Pack episode on the built-in objects, its run directory and
 # an MP4 (collision hulls are computed once and cached in ~/.cache/sdfpack).
 demo: $(STAMP)
-	$(VENV)/bin/sdfpack pack --mode robot --method sdf --order controllable --max-objects 8 --out runs/demo
+	$(VENV)/bin/sdfpack pack --mode robot --method sdf --order controllable --max-objects 8 --length 24 --out runs/demo
 	$(VENV)/bin/sdfpack record runs/demo -o runs/demo/demo.mp4 --size 960x540 --fps 24 --speed 4
 	@echo "View it: $(VENV)/bin/sdfpack view runs/demo   (then open http://127.0.0.1:8080)"
 

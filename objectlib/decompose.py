@@ -88,7 +88,7 @@ class DecompositionParams:
         method: ``planes`` (volume-driven plane splitting) or ``coacd``.
         volume_tolerance: largest excess of the hulls' total volume over the mesh volume
             [fraction], in [0, 1]; also decides which meshes are one hull.
-        max_hulls: largest number of hulls returned, in [1, 1024]. The default 96 bounds the
+        max_hulls: most hulls returned without the retry, in [1, 1024]. The default 96 bounds the
             simulation cost (one object with 256 hulls steps about twice as slowly); thin
             shells (YCB cups, mug, clamps: 2-5 mm walls) need 170-256 hulls to reach the
             tolerance and get them from the retry (``retry_max_hulls``), most objects far
@@ -363,7 +363,7 @@ def decompose(mesh: TriangleMesh, params: DecompositionParams = DecompositionPar
 
     Returns:
         Convex hulls (watertight, outward-oriented), largest first, at most
-        ``params.max_hulls``.
+        ``params.max_hulls`` (``params.retry_max_hulls`` after a retry).
 
     Warns:
         DecompositionWarning: the hulls exceed the volume tolerance at the hull cap, or the

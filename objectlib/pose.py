@@ -21,9 +21,10 @@ projects into), scored by what a packing robot needs::
 * steadiness: ``min(1, rise / STEADY_RISE)`` (at least 0.01), with ``rise`` how much the
   centre of mass must climb to tilt the object by :data:`TILT_ANGLE` in its easiest
   direction (:func:`tilt_rise`): a pose that rolls away at a nudge is a poor place to put it.
-  A pose whose centre of mass sinks when tilted (``rise <= 0``: it is no rest at all) scores
-  :data:`UNSTABLE_FACTOR`, below any pose that rests (a YCB peach has a flat spot only on a
-  side it would roll off).
+  A pose whose centre of mass does not rise when tilted (``rise <= 0``: at best a neutral
+  rest, as of a ball or a lying can, whose faceted hull may give a hair below 0) scores
+  :data:`UNSTABLE_FACTOR`: any pose that rises wins over it (a YCB peach has a flat spot only
+  on a side it rolls off).
 
 The file's own orientation gets :data:`FILE_POSE_BONUS` when it is a stable pose (authored
 poses are kept unless another is clearly better). Poses that do not fit the container are

@@ -37,7 +37,7 @@ def add_objects_arguments(parser: argparse.ArgumentParser) -> None:
     imp.add_argument("--max-hulls", type=int, default=None,
                      help=f"most collision hulls per object, a hard cap (default: "
                           f"{defaults.max_hulls}, up to {defaults.retry_max_hulls} for an object "
-                          f"whose {defaults.max_hulls} exceed its volume by "
+                          f"whose {defaults.max_hulls} exceed its volume by more than "
                           f"{defaults.retry_tolerance:.0%})")
     imp.add_argument("--workers", type=int, default=2, help="processes for uncached objects")
     for p in (imp, sub.add_parser("list", help="list the last imported objects"),

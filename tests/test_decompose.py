@@ -47,7 +47,7 @@ budget (256 hulls: bowl 1.42x, plate 1.39x; 384 hulls: 1.30x / 1.28x). At the 96
 eight more were over (mug, skillet lid, two clamps, three cups, lego brick); they now
 retry with up to ``retry_max_hulls`` (see benchmarks/RESULTS.md "Object import")."""
 
-MAX_HULLS_ANY_OBJECT = 384
+MAX_HULLS_ANY_OBJECT = DecompositionParams().retry_max_hulls
 """No object may need more hulls than this (simulation cost)."""
 
 
@@ -248,9 +248,9 @@ def test_agreement_detects_wrong_frame() -> None:
 @pytest.mark.skipif(not (YCB / "manifest.json").exists(), reason="shared YCB meshes missing")
 def test_ycb_hull_quality() -> None:
     """Every shared YCB object: hull volume within 15 % (except the listed thin shells) with
-    at most 384 hulls, planner heightmaps (rasterised from the hulls) within one z cell of
-    the hulls on >= 95 % of the footprint cells. Uses the default cache (shared with the
-    physics test)."""
+    at most ``retry_max_hulls`` hulls, planner heightmaps (rasterised from the hulls) within
+    one z cell of the hulls on >= 95 % of the footprint cells. Uses the default cache (shared
+    with the physics test)."""
     entries, _ = discover(YCB)
     summary = import_entries(entries, ImportOptions(), ObjectCache(), workers=2)
     assert not summary.skipped
