@@ -394,7 +394,10 @@ def decompose(mesh: TriangleMesh, params: DecompositionParams = DecompositionPar
             and total > (1.0 + params.retry_tolerance) * volume
             and time.monotonic() < deadline):
         loose = max(tolerance, params.retry_tolerance - RETRY_MARGIN)
-        retry = _hulls(mesh, whole, params, deadline, params.retry_max_hulls, loose)
+        try:
+            retry = _hulls(mesh, whole, params, deadline, params.retry_max_hulls, loose)
+        except DecompositionError:  # the first result stands
+            retry = hulls
         if sum(h.volume for h in retry) < total:
             hulls, total = retry, sum(h.volume for h in retry)
             cap, tolerance = params.retry_max_hulls, loose

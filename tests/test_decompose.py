@@ -269,3 +269,21 @@ def test_ycb_hull_quality() -> None:
     print("\nname hulls volume-ratio agreement(hull shape) agreement(mesh shape)")
     print("\n".join(rows))
     assert not failures, "\n".join(failures)
+
+
+def test_a_failed_retry_keeps_the_first_hulls(monkeypatch: pytest.MonkeyPatch) -> None:
+    import objectlib.decompose as module
+
+    tube, first_pass = _tube(), module._hulls
+    calls = []
+
+    def fails_on_retry(*args, **kwargs):
+        calls.append(args[4])  # the hull cap of this pass
+        if len(calls) > 1:
+            raise DecompositionError("planes returned no part with a positive volume")
+        return first_pass(*args, **kwargs)
+
+    monkeypatch.setattr(module, "_hulls", fails_on_retry)
+    with pytest.warns(DecompositionWarning, match="cap 4 hulls"):
+        hulls = decompose(tube, DecompositionParams(max_hulls=4, retry_max_hulls=48))
+    assert calls == [4, 48] and 0 < len(hulls) <= 4
