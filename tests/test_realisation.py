@@ -38,3 +38,4 @@ def test_a_rolled_ball_is_measured_by_its_centre() -> None:
     plain = measure_realisation(position, rolled, np.array([0.2, 0.2, 0.0]), np.eye(3), None,
                                 in_container=True, settle_time=0.2, stable=True)
     assert plain.position_drift > 0.005 and math.degrees(plain.tilt) == pytest.approx(30.0)
+

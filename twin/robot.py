@@ -150,7 +150,7 @@ class RobotExecutor(PhysicsExecutor):
         chosen, rehearsal = self._rehearsed(index, ranked, lambda c: self._reachable(index, c))
         if chosen is None:
             outcome = self._set_aside(index, proposal, rehearsal)
-            outcome.info.pop("timings")
+            self.stopwatch.add(outcome.info.pop("timings"))  # execute() reports them
             return outcome
         candidates = [chosen] + [c for c in ranked if c != chosen]
         info: dict = {"body": body, "unreachable": 0, **rehearsal}

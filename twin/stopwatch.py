@@ -23,6 +23,11 @@ class Stopwatch:
             self.seconds[category] = self.seconds.get(category, 0.0) + \
                 time.perf_counter() - start
 
+    def add(self, totals: dict[str, float]) -> None:
+        """Adds ``totals`` (e.g. taken earlier by :meth:`take`) to the running totals."""
+        for category, seconds in totals.items():
+            self.seconds[category] = self.seconds.get(category, 0.0) + seconds
+
     def take(self) -> dict[str, float]:
         """The totals so far, then starts over."""
         totals, self.seconds = self.seconds, {}
