@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import io
 import json
 from concurrent.futures import ProcessPoolExecutor
@@ -75,15 +76,21 @@ def _run(job: Job) -> Path:
     return job.run_dir
 
 
+@functools.cache
+def _record(path: Path) -> dict:
+    """A finished run's ``run.json`` or ``metrics.json``, read once per table."""
+    return json.loads(path.read_text())
+
+
 def _executions(run_dir: Path) -> list[dict]:
-    run = json.loads((run_dir / "run.json").read_text())
+    run = _record(run_dir / "run.json")
     return [s["execution"] for s in run["steps"]
             if s.get("execution") and "position_drift" in s["execution"]]
 
 
 def _failures(run_dir: Path) -> dict[str, int]:
     """Placements the planner made that were not carried out, counted by why."""
-    run = json.loads((run_dir / "run.json").read_text())
+    run = _record(run_dir / "run.json")
     counts = {"pick": 0, "set aside": 0, "unreachable": 0, "transit": 0, "other": 0}
     for step in run["steps"]:
         error = (step.get("execution") or {}).get("error")
@@ -99,7 +106,7 @@ def _failures(run_dir: Path) -> dict[str, int]:
 
 
 def _volume(run_dir: Path) -> float:
-    return json.loads((run_dir / "metrics.json").read_text())["packed_volume"]
+    return _record(run_dir / "metrics.json")["packed_volume"]
 
 
 def _table(mode: str, jobs: list[Job], geometric: dict[tuple[str, int], Path]) -> Table:
@@ -164,8 +171,8 @@ def _timings(jobs: list[Job]) -> Table:
     executed = 0
     episodes: list[tuple[float, int]] = []  # (wall seconds, placements) of each episode
     for job in jobs:
-        steps = json.loads((job.run_dir / "run.json").read_text())["steps"]
-        wall = json.loads((job.run_dir / "metrics.json").read_text()).get("wall_time")
+        steps = _record(job.run_dir / "run.json")["steps"]
+        wall = _record(job.run_dir / "metrics.json").get("wall_time")
         if wall is not None:
             episodes.append((wall, sum(bool(s.get("execution")) for s in steps)))
         for step in steps:

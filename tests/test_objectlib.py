@@ -241,14 +241,19 @@ def test_lying_can_stands_up_and_balls_roll(tmp_path: Path) -> None:
     assert crate.shape.metadata["tilt_rise_mm"] > 2.0
 
 
-def test_planner_shape_is_rasterised_from_the_hulls(tmp_path: Path) -> None:
-    from objectlib.quality import heightmap_agreement
-
+def _imported_ell(tmp_path: Path):
+    """An L-shaped prism (not convex) written as OBJ and imported with hulls."""
     ell = extrude(np.array([[0, 0], [0.1, 0], [0.1, 0.03], [0.03, 0.03], [0.03, 0.08],
                             [0, 0.08]]), 0.04)
     (tmp_path / "in").mkdir()
     trimesh.Trimesh(ell.vertices, ell.faces).export(tmp_path / "in" / "ell.obj")
-    obj = _import(tmp_path / "in", tmp_path / "cache", ImportOptions()).objects["ell"]
+    return _import(tmp_path / "in", tmp_path / "cache", ImportOptions()).objects["ell"]
+
+
+def test_planner_shape_is_rasterised_from_the_hulls(tmp_path: Path) -> None:
+    from objectlib.quality import heightmap_agreement
+
+    obj = _imported_ell(tmp_path)
     container = ContainerSpec()
     assert heightmap_agreement(obj.hulls, obj.shape, container) == 1.0
     assert obj.shape.volume == pytest.approx(obj.volume)
@@ -336,11 +341,7 @@ def test_builtin_objects_go_through_the_pipeline(tmp_path: Path) -> None:
 
 
 def test_hulls_of_a_non_convex_object(tmp_path: Path) -> None:
-    mesh = extrude(np.array([[0, 0], [0.1, 0], [0.1, 0.03], [0.03, 0.03], [0.03, 0.08],
-                             [0, 0.08]]), 0.04)
-    (tmp_path / "in").mkdir()
-    trimesh.Trimesh(mesh.vertices, mesh.faces).export(tmp_path / "in" / "ell.obj")
-    obj = _import(tmp_path / "in", tmp_path / "cache", ImportOptions()).objects["ell"]
+    obj = _imported_ell(tmp_path)
     assert len(obj.hulls) >= 2
     assert sum(h.volume for h in obj.hulls) == pytest.approx(obj.volume, rel=0.15)
 

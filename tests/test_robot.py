@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 
 import mujoco
@@ -17,6 +19,19 @@ from planner.rasterize import shape_from_mesh
 from twin.cell import Cell, wrist_collision_geoms
 from twin.robot import RobotExecutor
 from twin.suction import CUP_HOLDING_FORCE, SuctionError
+
+
+@contextmanager
+def staged_robot(obj: ConvexObject) -> Iterator[RobotExecutor]:
+    """A robot cell holding ``obj`` alone, reset, with the object resting on staging."""
+    container = ContainerSpec()
+    executor = RobotExecutor([obj], container)
+    try:
+        executor.reset(container)
+        executor._stage(0)
+        yield executor
+    finally:
+        executor.close()
 
 
 def test_robot_episode_places_every_object_within_a_centimetre() -> None:
@@ -58,12 +73,8 @@ def test_a_load_beyond_the_cups_holding_force_loses_the_vacuum_and_the_episode_g
 
 
 def test_a_pick_that_finds_the_object_knocked_over_fails_clearly() -> None:
-    container = ContainerSpec()
     box = convex_objects()[2]
-    executor = RobotExecutor([box], container)
-    try:
-        executor.reset(container)
-        executor._stage(0)
+    with staged_robot(box) as executor:
         qadr, start = executor._qadr(0), executor.data.time
         record = executor.arm.on_step
 
@@ -77,8 +88,6 @@ def test_a_pick_that_finds_the_object_knocked_over_fails_clearly() -> None:
         executor.arm.on_step = knock
         with pytest.raises(SuctionError, match="knocked the object over"):
             executor._pick(0)
-    finally:
-        executor.close()
 
 
 def _open_pot(outer: float = 0.08, wall: float = 0.006, height: float = 0.10) -> ConvexObject:
@@ -101,12 +110,8 @@ def _open_pot(outer: float = 0.08, wall: float = 0.006, height: float = 0.10) ->
 
 
 def test_a_pick_into_an_open_vessel_comes_down_through_its_opening() -> None:
-    container = ContainerSpec()
     pot = _open_pot()
-    executor = RobotExecutor([pot], container)
-    try:
-        executor.reset(container)
-        executor._stage(0)
+    with staged_robot(pot) as executor:
         body = executor.data.body(executor.bodies[0])
         start, tool_path = body.xpos.copy(), []
         record = executor.arm.on_step
@@ -127,17 +132,11 @@ def test_a_pick_into_an_open_vessel_comes_down_through_its_opening() -> None:
         assert not executor.suction.touching(executor.data)  # hangs free from the cup
         assert body.xpos[2] > start[2] + 0.05  # lifted, still level
         assert body.xmat[8] > np.cos(np.radians(3))
-    finally:
-        executor.close()
 
 
 def test_contacts_of_the_tool_with_a_wall_are_counted() -> None:
-    container = ContainerSpec()
     box = convex_objects()[2]
-    executor = RobotExecutor([box], container)
-    try:
-        executor.reset(container)
-        executor._stage(0)
+    with staged_robot(box) as executor:
         model, data = executor.model, executor.data
         executor._record()
         assert executor._arm_wall_contacts == 0
@@ -158,5 +157,3 @@ def test_contacts_of_the_tool_with_a_wall_are_counted() -> None:
             pytest.fail("no posture drove the arm into a wall")
         executor._record()
         assert executor._arm_wall_contacts > 0
-    finally:
-        executor.close()

@@ -40,19 +40,16 @@ def test_a_taller_neighbour_under_the_cup_blocks_it_an_equal_one_does_not() -> N
 
 def test_the_robot_refuses_a_release_whose_cup_would_hit_the_wall() -> None:
     from test_physics import ConvexObject
+    from test_robot import staged_robot
 
     from planner.meshgen import box
-    from twin.robot import RobotExecutor
 
     container = ContainerSpec()
     mesh = box(0.03, 0.03, 0.10)  # a narrow stick: its top is narrower than the cup
     centre = mesh.vertices.mean(axis=0)
     top = np.array([centre[0], centre[1], 0.10])
     stick = ConvexObject("stick", (mesh,), 0.05, centre, mesh, (0.5, 0.5, 0.5), top)
-    executor = RobotExecutor([stick], container)
-    try:
-        executor.reset(container)
-        executor._stage(0)
+    with staged_robot(stick) as executor:
         executor._heightmap = container.empty_heightmap()
         origin = -mesh.vertices.min(axis=0)  # the stick's corner on the container corner
         middle = Placement(0, "stick", 0, 0.0, 15, 15, 0.0, 0.0,
@@ -64,5 +61,3 @@ def test_the_robot_refuses_a_release_whose_cup_would_hit_the_wall() -> None:
         with pytest.raises(UnreachableError, match="room for the suction cup"):
             executor._solve_place(0, wall)
         assert not executor._reachable(0, wall)
-    finally:
-        executor.close()

@@ -113,8 +113,10 @@ class PhysicsExecutor:
         self._used: set[int] = set()
         self._placed: list[int] = []
         self._moving: int | None = None
-        self._ball_centres = [ball_centre(obj.visual) for obj in self.objects]
-        axes = {o.name: revolution_axis(o.visual) for o in {o.name: o for o in objects}.values()}
+        distinct = {o.name: o.visual for o in self.objects}  # once per object, not per arrival
+        balls = {name: ball_centre(visual) for name, visual in distinct.items()}
+        axes = {name: revolution_axis(visual) for name, visual in distinct.items()}
+        self._ball_centres = [balls[obj.name] for obj in self.objects]
         self._axes = [axes[obj.name] for obj in self.objects]
         self._collision = {i: [g for g in range(self.model.ngeom)
                                if self.model.geom_bodyid[g] == self.model.body(b).id

@@ -275,13 +275,17 @@ class RobotExecutor(PhysicsExecutor):
         """Tool positions above the container (transit) and at the release of ``placement``."""
         T = self.cell.T_world_container
         origin = T[:3, :3] @ np.asarray(placement.position) + T[:3, 3]
-        grasp = origin + rotation_z(placement.yaw) @ np.asarray(self.objects[index].suction_point,
-                                                                 dtype=float)
+        grasp = origin + self._suction_offset(index, placement)
         release = grasp + [0, 0, self.robot.place_clearance]
         hang = grasp[2] - origin[2]  # how far the held object reaches below the cup
         transit = np.array([release[0], release[1],
                             max(release[2], self._rim() + hang + self.robot.transit_clearance)])
         return transit, release
+
+    def _suction_offset(self, index: int, placement: Placement) -> np.ndarray:
+        """Suction point of object ``index`` relative to its origin at ``placement`` [m]."""
+        return rotation_z(placement.yaw) @ np.asarray(self.objects[index].suction_point,
+                                                       dtype=float)
 
     def _rim(self) -> float:
         """World height of the container's rim [m]."""
@@ -292,8 +296,7 @@ class RobotExecutor(PhysicsExecutor):
         descent is reachable and the cup finds room between walls and neighbours
         (:func:`twin.tool_room.tool_has_room`; raises UnreachableError)."""
         if self._heightmap is not None:
-            grasp = np.asarray(placement.position) + rotation_z(placement.yaw) @ np.asarray(
-                self.objects[index].suction_point, dtype=float)
+            grasp = np.asarray(placement.position) + self._suction_offset(index, placement)
             if not tool_has_room(self._heightmap, self.cell.container, (grasp[0], grasp[1]),
                                  grasp[2] + self.robot.place_clearance, self._cup_radius):
                 raise UnreachableError("no room for the suction cup between the walls and "
