@@ -21,6 +21,7 @@ import contextlib
 import functools
 import io
 import json
+import shlex
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +44,7 @@ class Job:
     seed: int
     max_objects: int
     out: Path
+    extra: tuple[str, ...] = ()  # more ``sdfpack pack`` options (twin modes)
 
     @property
     def run_dir(self) -> Path:
@@ -68,7 +70,7 @@ def _run(job: Job) -> Path:
         args = ["pack", "--resume", "--out", str(job.run_dir)]
     else:
         args = ["pack", "--mode", job.mode, "--method", job.method, "--seed", str(job.seed),
-                "--max-objects", str(job.max_objects), "--out", str(job.run_dir)]
+                "--max-objects", str(job.max_objects), "--out", str(job.run_dir), *job.extra]
     with contextlib.redirect_stdout(quiet), contextlib.redirect_stderr(quiet):
         status = main(args)
     if status != 0:
@@ -146,9 +148,13 @@ def main() -> None:
     parser.add_argument("--max-objects", type=int, default=35)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("bench-twin"))
+    parser.add_argument("--twin-args", default="",
+                        help="more sdfpack pack options for the twin episodes, e.g. "
+                             "'--clearance 2 --no-nudge'")
     args = parser.parse_args()
     methods = [m for m in args.methods.split(",") if m]
-    twin = [Job(args.mode, m, s, args.max_objects, args.out)
+    extra = tuple(shlex.split(args.twin_args))
+    twin = [Job(args.mode, m, s, args.max_objects, args.out, extra)
             for m in methods for s in range(args.seeds)]
     geo = [Job("geometric", m, s, args.max_objects, args.out)
            for m in methods for s in range(args.seeds)]

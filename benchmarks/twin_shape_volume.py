@@ -1,12 +1,13 @@
 """Where the twin's packed volume goes: planner shapes or execution?
 
 In physics and robot modes the planner plans with shapes rasterised from the collision hulls
-with a footprint clearance (``sdfpack.twin_setup.TWIN_CLEARANCE``); geometric mode plans with
-the objects' own shapes. This script packs the same built-in sequences (the seeds of
-``benchmarks.twin_realisation``) in geometric mode three times: with the objects' shapes,
-with the hull shapes, and with the hull shapes plus the clearance, so the volume the twin
-gives up to its shapes is told apart from what execution costs. With ``--runs DIR`` it adds
-the twin runs of that benchmark directory.
+(``sdfpack pack --clearance MM`` adds footprint slack, default
+``sdfpack.twin_setup.TWIN_CLEARANCE``); geometric mode plans with the objects' own shapes.
+This script packs the same built-in sequences (the seeds of ``benchmarks.twin_realisation``)
+in geometric mode with the objects' shapes, with the hull shapes, and with the hull shapes
+plus ``--clearance`` mm of slack, so the volume the twin gives up to its shapes is told
+apart from what execution costs. With ``--runs DIR`` it adds the twin runs of that
+benchmark directory.
 
 Run from the repository root::
 
@@ -32,7 +33,6 @@ from planner.packer import PackerConfig
 from planner.sequences import DEFAULT_LENGTH, generate_sequences
 from planner.threads import limit_threads
 from sdfpack.objects import load_object_set
-from sdfpack.twin_setup import TWIN_CLEARANCE
 
 
 def main() -> None:
@@ -43,6 +43,8 @@ def main() -> None:
     parser.add_argument("--max-objects", type=int, default=35)
     parser.add_argument("--runs", type=Path, default=None,
                         help="a benchmarks.twin_realisation output folder to compare with")
+    parser.add_argument("--clearance", type=float, default=4.0,
+                        help="footprint slack [mm] of the third kind of shapes")
     args = parser.parse_args()
     limit_threads(1)
     container = ContainerSpec()
@@ -56,7 +58,7 @@ def main() -> None:
                     metadata=s.metadata) for name, s in shapes.items()}
 
     kinds = {"object shapes (geometric mode)": shapes, "hull shapes": hull_shapes(0.0),
-             f"hull shapes + {TWIN_CLEARANCE * 1000:.0f} mm clearance": hull_shapes(TWIN_CLEARANCE)}
+             f"hull shapes + {args.clearance:g} mm clearance": hull_shapes(args.clearance / 1000)}
     totals = dict.fromkeys(kinds, 0.0)
     twin_total, twin_seeds = 0.0, 0
     for seed in range(args.seeds):

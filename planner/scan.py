@@ -32,6 +32,31 @@ class ScanResult:
     valid_fraction: float
 
 
+@dataclass(frozen=True)
+class DepthFrame:
+    """One top-down depth image with its camera model and pose.
+
+    Attributes:
+        depth: ``float32[H, W]`` depth along the optical axis [m].
+        intrinsics: 3x3 pinhole matrix [px].
+        T_container_camera: 4x4 pose of the camera in the container frame.
+    """
+
+    depth: np.ndarray
+    intrinsics: np.ndarray
+    T_container_camera: np.ndarray
+
+    def points(self, container: ContainerSpec) -> np.ndarray:
+        """The frame's points inside ``container`` (:func:`container_points`)."""
+        return container_points(self.depth, self.intrinsics, self.T_container_camera,
+                                container)
+
+    def heightmap(self, container: ContainerSpec) -> ScanResult:
+        """The frame's heightmap on ``container``'s grid (:func:`heightmap_from_depth`)."""
+        return heightmap_from_depth(self.depth, self.intrinsics, self.T_container_camera,
+                                    container)
+
+
 def backproject(depth: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
     """Camera-frame points ``[H*W, 3]`` from a depth image (distance along the optical axis).
 
@@ -43,6 +68,19 @@ def backproject(depth: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
     d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float64)
     points = np.stack([(u - cx) / fx * d, -(v - cy) / fy * d, -d], axis=-1)
     return points.reshape(-1, 3)
+
+
+def container_points(depth: np.ndarray, intrinsics: np.ndarray, T_container_camera: np.ndarray,
+                     container: ContainerSpec) -> np.ndarray:
+    """Valid depth points ``float[N, 3]`` inside the container, in its frame [m]; points on
+    the walls' inner faces and outside the walls are dropped."""
+    rotation = T_container_camera[:3, :3]
+    points = backproject(depth, intrinsics)
+    points = points[~np.isnan(points[:, 0])] @ rotation.T + T_container_camera[:3, 3]
+    x, y = points[:, 0], points[:, 1]
+    inside = ((x > _WALL_BAND) & (x < container.width - _WALL_BAND) & (y > _WALL_BAND)
+              & (y < container.depth - _WALL_BAND))
+    return points[inside]
 
 
 def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_camera: np.ndarray,
@@ -81,16 +119,13 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
             f"depth image has only {fraction:.0%} valid pixels (NaN, inf or <= 0 elsewhere); "
             f"at least {min_valid_fraction:.0%} are needed"
         )
-    points = backproject(depth, intrinsics)
-    points = points[~np.isnan(points[:, 0])] @ rotation.T + T_container_camera[:3, 3]
-    x, y, z = points.T
-    inside = ((x > _WALL_BAND) & (x < container.width - _WALL_BAND) & (y > _WALL_BAND)
-              & (y < container.depth - _WALL_BAND))
-    ix = np.minimum((x[inside] / container.cell_xy).astype(np.int64), container.nx - 1)
-    iy = np.minimum((y[inside] / container.cell_xy).astype(np.int64), container.ny - 1)
+    x, y, z = container_points(depth, intrinsics, T_container_camera, container).T
+    ix = np.minimum((x / container.cell_xy).astype(np.int64), container.nx - 1)
+    iy = np.minimum((y / container.cell_xy).astype(np.int64), container.ny - 1)
     heights = np.full(container.grid_shape, -np.inf)
-    np.maximum.at(heights, (ix, iy), z[inside])
+    np.maximum.at(heights, (ix, iy), z)
     observed = np.isfinite(heights)
+
     if not observed.all():
         bound, unknown = visibility_bound(depth, intrinsics, T_container_camera, container,
                                           ~observed)

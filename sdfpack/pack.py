@@ -23,7 +23,13 @@ from planner.sequences import DEFAULT_LENGTH, generate_sequences, load_sequences
 from planner.shapes import ObjectShape
 from sdfpack.objects import load_object_set
 from sdfpack.resume import open_run, resumed_args, write_trajectory
-from sdfpack.twin_setup import body_records, twin_executor, twin_shapes
+from sdfpack.twin_setup import (
+    TWIN_CLEARANCE,
+    body_records,
+    twin_clearance,
+    twin_executor,
+    twin_shapes,
+)
 
 MODES = ("robot", "physics", "geometric")
 
@@ -55,6 +61,12 @@ def add_pack_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-rehearse", dest="rehearse", action="store_false",
                         help="physics/robot: execute the planner's choice without first "
                              "trying candidates in simulation")
+    parser.add_argument("--clearance", type=float, default=None, metavar="MM",
+                        help="physics/robot: footprint slack of the planner's shapes in mm "
+                             f"(default {TWIN_CLEARANCE * 1000:g})")
+    parser.add_argument("--no-nudge", dest="nudge", action="store_false",
+                        help="physics/robot: execute grid poses without centring them in "
+                             "the free space the scan shows")
     parser.add_argument("--view", action="store_true", help="stream the run to the web viewer")
     parser.add_argument("--video", default=None, help="also record the run to this .mp4 or .gif")
     parser.add_argument("--host", default="127.0.0.1", help="viewer address (with --view)")
@@ -179,6 +191,7 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
         raise InvalidInputError(f"--video '{args.video}' must end in .mp4 or .gif")
     if args.max_objects is not None and args.max_objects < 1:
         raise InvalidInputError(f"--max-objects must be positive, got {args.max_objects}")
+    twin_clearance(args)  # a bad --clearance fails before the cell is built
     container = ContainerSpec.parse(args.container)
     config = PackerConfig(method=args.method, order=args.order, buffer_size=args.buffer)
     loaded = load_object_set(args.objects, container)
@@ -187,10 +200,12 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     sequence = _sequence(args, loaded.shapes)
     executor = twin_executor(args, container, sequence, console)
     if executor is not None:
-        sequence = twin_shapes(sequence, executor)
+        sequence = twin_shapes(sequence, executor, twin_clearance(args))
     meta = _meta(args, container, config, sequence)
     if executor is not None:
         meta["rehearsal"] = asdict(executor.rehearsal_params)
+        meta["nudge"] = asdict(executor.nudger.params)
+        meta["clearance"] = twin_clearance(args)
         meta["bodies"] = body_records(executor)
         meta["T_world_container"] = executor.cell.T_world_container.tolist()
     writer, start = open_run(args, meta, executor)

@@ -23,7 +23,10 @@ def resumed_args(args: argparse.Namespace) -> argparse.Namespace:
                    "max_objects": cfg.get("max_objects"), "length": cfg.get("length"),
                    "container": f"{c['width']}x{c['depth']}x{c['height']}",
                    "sequence_names": list(run["sequence"]),
-                   "rehearse": run.get("rehearsal", {}).get("enabled", True)}
+                   "rehearse": run.get("rehearsal", {}).get("enabled", True),
+                   # runs before the nudge: grid poses, 4 mm clearance
+                   "nudge": run.get("nudge", {}).get("enabled", False),
+                   "clearance": 1000 * run.get("clearance", 0.004)}
     except (KeyError, TypeError) as exc:
         raise RunDirError(f"run '{args.out}' lacks the settings to resume it: {exc}") from None
     return argparse.Namespace(**{**vars(args), **resumed})

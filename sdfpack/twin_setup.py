@@ -60,7 +60,7 @@ def twin_executor(args: argparse.Namespace, container: ContainerSpec,
     objects = [hulled[s.name] for s in sequence[:count]]
     console.print(f"building the MuJoCo cell with {len(objects)} object bodies ...")
     cls = RobotExecutor if args.mode == "robot" else PhysicsExecutor
-    return cls(objects, container, rehearsal=rehearsal_params(args))
+    return cls(objects, container, rehearsal=rehearsal_params(args), nudge=nudge_params(args))
 
 
 def rehearsal_params(args: argparse.Namespace):
@@ -70,15 +70,37 @@ def rehearsal_params(args: argparse.Namespace):
     return RehearsalParams(enabled=getattr(args, "rehearse", True))
 
 
-TWIN_CLEARANCE = 0.004
-"""[m] footprint slack of planner shapes in physics and robot modes: placements keep at least
-2 mm from walls and neighbours, which placing with millimetre errors needs."""
+TWIN_CLEARANCE = 0.0
+"""[m] footprint slack of planner shapes in physics and robot modes. None by default: the
+twin nudges each placement into the free space its depth frame shows (:mod:`twin.nudge`),
+which keeps the gaps placing with millimetre errors needs without costing a whole cell for
+every object within a few millimetres of a whole number of cells (``--clearance 4`` was the
+default before)."""
 
 
-def twin_shapes(sequence: list[ObjectShape], executor) -> list[ObjectShape]:
+def nudge_params(args: argparse.Namespace):
+    """Nudge settings of a twin run (``--no-nudge`` switches it off)."""
+    from twin.nudge import NudgeParams
+
+    return NudgeParams(enabled=getattr(args, "nudge", True))
+
+
+def twin_clearance(args: argparse.Namespace) -> float:
+    """Footprint clearance [m] of a twin run (``--clearance`` in mm, default
+    :data:`TWIN_CLEARANCE`)."""
+    mm = getattr(args, "clearance", None)
+    if mm is None:
+        return TWIN_CLEARANCE
+    if not 0.0 <= mm < 50.0:  # NaN fails too
+        raise InvalidInputError(f"--clearance must be in [0, 50) mm, got {mm}")
+    return mm / 1000.0
+
+
+def twin_shapes(sequence: list[ObjectShape], executor,
+                clearance: float = TWIN_CLEARANCE) -> list[ObjectShape]:
     """The sequence's shapes rasterised again from the twin's collision hulls with
-    :data:`TWIN_CLEARANCE`: in physics and robot modes the planner plans with the geometry
-    the simulation collides with."""
+    ``clearance`` [m] of footprint slack: in physics and robot modes the planner plans with
+    the geometry the simulation collides with."""
     objects = {o.name: o for o in executor.objects}
     shapes: dict[str, ObjectShape] = {}
     for s in sequence:
@@ -89,7 +111,7 @@ def twin_shapes(sequence: list[ObjectShape], executor) -> list[ObjectShape]:
                 continue
             shape = obj.planner_shape(executor.cell.container,
                                       tuple(o.yaw for o in s.orientations),
-                                      clearance=TWIN_CLEARANCE)
+                                      clearance=clearance)
             shapes[s.name] = replace(shape, metadata={**shape.metadata, **s.metadata})
     return [shapes[s.name] for s in sequence]
 

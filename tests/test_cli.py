@@ -76,6 +76,8 @@ def test_pack_replays_a_sequence_file_case(tmp_path: Path) -> None:
         (["--buffer", "0"], "buffer_size must be a positive integer"),
         (["--objects", "/nonexistent/folder"], "/nonexistent/folder"),
         (["--sequence", "/nonexistent/seq.json:0"], "does not exist"),
+        (["--clearance", "-1"], "--clearance must be in [0, 50) mm"),
+        (["--clearance", "nan"], "--clearance must be in [0, 50) mm"),
     ],
 )
 def test_bad_input_gives_one_line_error_and_status_2(tmp_path: Path, args: list[str],
@@ -155,6 +157,10 @@ def test_twin_modes_write_trajectories_and_drift(tmp_path: Path, mode: str) -> N
     assert trajectory["qpos"].shape[0] == trajectory["time"].shape[0] > 10
     assert sorted(b["object"] for b in run.run["bodies"].values()) == \
         ["shoe_box", "shoe_box", "soda_can"]
+    assert run.run["clearance"] == 0.0 and run.run["nudge"]["enabled"]
+    nudges = [s["execution"]["nudge"] for s in run.steps if "nudge" in s["execution"]]
+    assert len(nudges) == 3  # every executed pose went through the nudge
+    assert any(n["gap"] > n["gap_before"] for n in nudges)  # the first box left the walls
 
 
 def test_record_refuses_a_geometric_run_with_status_2(tmp_path: Path) -> None:

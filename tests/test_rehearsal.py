@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -15,6 +15,7 @@ from planner.errors import InvalidInputError
 from planner.packer import Proposal
 from planner.placement import Placement, make_placement
 from planner.rasterize import shape_from_mesh
+from twin.nudge import NudgeParams
 from twin.physics import PhysicsExecutor
 from twin.rehearsal import RehearsalParams, choose_candidate
 
@@ -56,17 +57,31 @@ def test_when_nothing_rehearses_well_the_least_bad_reachable_candidate_is_kept()
     candidates = [_at(0, 0), _at(5, 5), _at(9, 9), _at(20, 20)]
     chosen, record = choose_candidate(candidates, lambda c: outcomes[(c.ix, c.iy)],
                                       RehearsalParams(), 0.01,
-                                      reachable=lambda c: c.ix < 20)
+                                      prepare=lambda c: c if c.ix < 20 else None)
     assert (chosen.ix, chosen.iy) == (9, 9)  # 1.4 tolerances: under the 1.6 veto
     assert record == {"rehearsals": 3, "rehearsal_error": pytest.approx(1.4),
-                      "rehearsal_passed": False}
+                      "rehearsal_passed": False, "candidate_rank": 2}
+
+
+def test_the_prepared_pose_is_what_gets_rehearsed_and_executed() -> None:
+    rehearsed: list[Placement] = []
+    nudged = {(0, 0): None, (5, 5): replace(_at(5, 5), position=(0.052, 0.049, 0.0))}
+
+    def rehearse(c: Placement) -> Result:
+        rehearsed.append(c)
+        return Result(0.0, 0.0)
+
+    chosen, record = choose_candidate([_at(0, 0), _at(5, 5)], rehearse, RehearsalParams(),
+                                      0.01, prepare=lambda c: nudged[(c.ix, c.iy)])
+    assert rehearsed == [nudged[(5, 5)]] and chosen == nudged[(5, 5)]
+    assert record["candidate_rank"] == 1
 
 
 def test_an_object_the_arm_reaches_nowhere_is_set_aside_before_the_pick() -> None:
     rehearsed = []
     chosen, record = choose_candidate([_at(0, 0), _at(9, 9)],
                                       lambda c: rehearsed.append(c) or Result(0.0, 0.0),
-                                      RehearsalParams(), 0.01, reachable=lambda c: False)
+                                      RehearsalParams(), 0.01, prepare=lambda c: None)
     assert chosen is None and not rehearsed
     assert record == {"rehearsals": 0, "rehearsal_passed": False, "reachable": False}
 
@@ -95,7 +110,8 @@ def _ball() -> ConvexObject:
 def test_rehearsal_restores_the_scene_and_vetoes_a_ball_on_an_edge() -> None:
     box = convex_objects()[2]  # tea box
     ball = _ball()
-    executor = PhysicsExecutor([box, ball], CONTAINER)
+    # grid poses as planned: a nudge would move the box off the edge the ball is put on
+    executor = PhysicsExecutor([box, ball], CONTAINER, nudge=NudgeParams(enabled=False))
     try:
         empty = executor.reset(CONTAINER)
         box_shape = shape_from_mesh(box.visual, box.name, CONTAINER)

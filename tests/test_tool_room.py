@@ -60,4 +60,6 @@ def test_the_robot_refuses_a_release_whose_cup_would_hit_the_wall() -> None:
                          (0.001 + origin[0], 0.15 + origin[1], 0.0))
         with pytest.raises(UnreachableError, match="room for the suction cup"):
             executor._solve_place(0, wall)
-        assert not executor._reachable(0, wall)
+        # nudged off the wall (at most 5 mm) the cup still does not fit: no such candidate
+        assert executor._prepared(0, wall) is None
+        assert executor._skipped["no room for the cup"] == 1

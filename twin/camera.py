@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from planner.scan import ScanResult, heightmap_from_depth
+from planner.scan import DepthFrame, ScanResult
 from twin.cell import Cell
 
 
@@ -45,7 +45,11 @@ class ScanCamera:
         T_world_camera[:3, 3] = data.cam(Cell.CAMERA).xpos
         return np.linalg.inv(self.cell.T_world_container) @ T_world_camera
 
+    def frame(self, data: mujoco.MjData) -> DepthFrame:
+        """Renders a depth frame with the camera's intrinsics and pose."""
+        return DepthFrame(self.depth(data), self.cell.camera.intrinsics(),
+                          self.T_container_camera(data))
+
     def scan(self, data: mujoco.MjData) -> ScanResult:
         """Renders depth and returns the container heightmap (the arm must be out of view)."""
-        return heightmap_from_depth(self.depth(data), self.cell.camera.intrinsics(),
-                                    self.T_container_camera(data), self.cell.container)
+        return self.frame(data).heightmap(self.cell.container)

@@ -8,6 +8,7 @@ contacts on its own spot far below the cell until it is placed, so the model com
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -27,6 +28,7 @@ from planner.shapes import ObjectShape
 from twin.bodies import add_object_body, apply_physics_options
 from twin.camera import ScanCamera
 from twin.cell import Cell, CellLayout, build_cell
+from twin.nudge import Nudge, NudgeParams, Nudger
 from twin.realisation import Realisation, measure_realisation
 from twin.rehearsal import RehearsalParams, candidate_pool, choose_candidate
 from twin.settle import check_warnings
@@ -75,7 +77,8 @@ class PhysicsExecutor:
 
     def __init__(self, objects: Sequence[ObjectModel], container: ContainerSpec | None = None,
                  layout: CellLayout | None = None, params: SettleParams | None = None,
-                 record_rate: float = 30.0, rehearsal: RehearsalParams | None = None) -> None:
+                 record_rate: float = 30.0, rehearsal: RehearsalParams | None = None,
+                 nudge: NudgeParams | None = None) -> None:
         """Builds the cell with one free body per sequence object.
 
         Args:
@@ -86,6 +89,8 @@ class PhysicsExecutor:
             params: settling criteria.
             record_rate: trajectory frames per simulated second [Hz].
             rehearsal: how placements are rehearsed before execution (default: on).
+            nudge: how placements are centred in the free space the scan shows (default:
+                on, see :mod:`twin.nudge`).
         """
         self.params = params or SettleParams()
         self.rehearsal_params = rehearsal or RehearsalParams()
@@ -110,6 +115,9 @@ class PhysicsExecutor:
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.camera = ScanCamera(self.cell, self.model)
+        self.nudger = Nudger(self.cell.container, nudge)
+        self._nudges: dict[Placement, Nudge] = {}  # prepared pose -> its nudge, this step
+        self._skipped: Counter[str] = Counter()  # candidates not prepared this step, by reason
         self._used: set[int] = set()
         self._placed: list[int] = []
         self._moving: int | None = None
@@ -159,9 +167,33 @@ class PhysicsExecutor:
         self.camera.close()
 
     def _take_scan(self) -> ScanResult:
-        """Renders and back-projects the depth camera (timed as ``render``)."""
+        """Renders and back-projects the depth camera (timed as ``render``); the nudger
+        keeps the frame."""
         with self.stopwatch.measure("render"):
-            return self.camera.scan(self.data)
+            frame = self.camera.frame(self.data)
+            self.nudger.observe(frame)
+            return frame.heightmap(self.cell.container)
+
+    def _nudged(self, index: int, placement: Placement) -> Placement | None:
+        """``placement`` centred in the scanned free space (:mod:`twin.nudge`), or None when
+        even the best shift leaves less than the minimum gap."""
+        params = self.nudger.params
+        if not params.enabled:
+            return placement
+        with self.stopwatch.measure("nudge"):
+            moved, found = self.nudger.apply(self.objects[index].name,
+                                             self.objects[index].hulls, placement)
+        if found.gap < params.min_gap:
+            self._skipped["no room for the object"] += 1
+            return None
+        self._nudges[moved] = found
+        return moved
+
+    def _preparation_record(self, placement: Placement) -> dict:
+        """How ``placement`` was prepared: its nudge, and the candidates skipped before it."""
+        found = self._nudges.get(placement)
+        return {"skipped": dict(self._skipped),
+                **({} if found is None else {"nudge": found.to_dict()})}
 
     def _qadr(self, index: int) -> int:
         return int(self.model.joint(f"{self.bodies[index]}/free").qposadr[0])
@@ -186,7 +218,9 @@ class PhysicsExecutor:
         the best-ranked candidate of the same object that rehearses well) and lets it settle."""
         index = self._arrival(shape.name)
         candidates = candidate_pool(shape, self.cell.container, placement, proposal)
-        chosen, rehearsal = self._rehearsed(index, candidates)
+        self._nudges, self._skipped = {}, Counter()
+        chosen, rehearsal = self._rehearsed(index, candidates,
+                                            lambda c: self._nudged(index, c))
         if chosen is None:
             return self._set_aside(index, proposal, rehearsal)
         saved = (self.data.qpos.copy(), self.data.qvel.copy(), self.data.time)
@@ -203,7 +237,7 @@ class PhysicsExecutor:
         scan = self._scan(proposal, shape, chosen if success else None)
         return ExecutionOutcome(heightmap=scan, success=success,
                                 info={"body": self.bodies[index], **realisation.to_dict(),
-                                      "candidate_rank": candidates.index(chosen), **rehearsal,
+                                      **rehearsal, **self._preparation_record(chosen),
                                       "executed": chosen.to_dict(),
                                       "timings": self.stopwatch.take()})
 
@@ -212,10 +246,11 @@ class PhysicsExecutor:
         the arm reaches none."""
         self._park(index)
         mujoco.mj_forward(self.model, self.data)
-        why = "the arm reaches no candidate pose" if rehearsal.get("reachable") is False \
+        why = "no candidate pose has room and is reachable" \
+            if rehearsal.get("reachable") is False \
             else "no candidate rehearsed within the veto tolerance"
         info = {"body": self.bodies[index], **rehearsal, "set_aside": True,
-                "error": f"set aside: {why}"}
+                "skipped": dict(self._skipped), "error": f"set aside: {why}"}
         return ExecutionOutcome(heightmap=self._scan(proposal, None, None), success=False,
                                 info={**info, "timings": self.stopwatch.take()})
 
@@ -265,17 +300,22 @@ class PhysicsExecutor:
             del self._frames[frames:], self._frame_times[frames:]
 
     def _rehearsed(self, index: int, candidates: list[Placement],
-                   reachable: Callable[[Placement], bool] | None = None
+                   prepare: Callable[[Placement], Placement | None]
                    ) -> tuple[Placement | None, dict]:
-        """The candidate to execute and what rehearsing it found (see :mod:`twin.rehearsal`)."""
+        """The pose to execute and what rehearsing it found (see :mod:`twin.rehearsal`);
+        without rehearsal the first candidate ``prepare`` accepts."""
         if not self.rehearsal_params.enabled:
-            return candidates[0], {}
+            for rank, candidate in enumerate(candidates):
+                pose = prepare(candidate)
+                if pose is not None:
+                    return pose, {"candidate_rank": rank}
+            return None, {"reachable": False}
         def timed(candidate: Placement) -> Realisation:
             with self.stopwatch.measure("rehearse"):
                 return self.rehearse(index, candidate)
 
         return choose_candidate(candidates, timed, self.rehearsal_params,
-                                self.cell.container.cell_xy, reachable)
+                                self.cell.container.cell_xy, prepare)
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """The scene between two steps, as arrays for a step file: MuJoCo's integration
@@ -308,6 +348,7 @@ class PhysicsExecutor:
         mujoco.mj_setState(self.model, self.data, state, kind)
         mujoco.mj_forward(self.model, self.data)
         self._frames, self._frame_times = [], []
+        self._take_scan()  # the frame the next nudge reads
 
     def _arrival(self, name: str) -> int:
         """The first unused body of an object called ``name`` (buffers reorder arrivals)."""

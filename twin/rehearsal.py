@@ -112,44 +112,47 @@ def candidate_pool(shape: ObjectShape, container: ContainerSpec, placement: Plac
 
 def choose_candidate(candidates: list[Placement], rehearse: Callable[[Placement], Outcome],
                      params: RehearsalParams, cell_size: float,
-                     reachable: Callable[[Placement], bool] | None = None
+                     prepare: Callable[[Placement], Placement | None] | None = None
                      ) -> tuple[Placement | None, dict]:
-    """The first candidate (in rank order) that is reachable and rehearses well.
+    """The first candidate (in rank order) that can be executed and rehearses well.
 
-    When none does, the reachable candidate that missed least, unless it missed by more
-    than ``params.veto`` tolerances: then None (do not place the object). When no candidate
-    is reachable: None with ``reachable: False`` in the record (without a ``reachable`` test,
-    the first candidate: executing it reports the failure).
+    ``prepare`` turns a candidate into the pose the twin would execute (nudged into the free
+    space, :mod:`twin.nudge`), or None when it cannot (no room, the arm does not reach it).
+    When no candidate rehearses well: the prepared one that missed least, unless it missed
+    by more than ``params.veto`` tolerances: then None (do not place the object). When no
+    candidate can be prepared: None with ``reachable: False`` in the record (without
+    ``prepare``, the first candidate: executing it reports the failure).
 
     Returns:
-        The candidate (or None) and a JSON-ready record: ``rehearsals`` (how many were
-        simulated), ``rehearsal_error`` of the best one (tolerance units) and
-        ``rehearsal_passed``.
+        The pose to execute (or None) and a JSON-ready record: ``rehearsals`` (how many were
+        simulated), ``rehearsal_error`` of the best one (tolerance units),
+        ``rehearsal_passed`` and ``candidate_rank`` (its index in ``candidates``).
     """
-    best: tuple[float, Placement] | None = None
+    best: tuple[float, int, Placement] | None = None
     failed: list[Placement] = []
-    for candidate in candidates:
+    for rank, candidate in enumerate(candidates):
         if len(failed) >= params.max_candidates:
             break
         if any(_near(candidate, f, params.separation, cell_size) for f in failed):
             continue
-        if reachable is not None and not reachable(candidate):
+        pose = candidate if prepare is None else prepare(candidate)
+        if pose is None:
             continue
-        miss = error(rehearse(candidate), params)
+        miss = error(rehearse(pose), params)
         if best is None or miss < best[0]:
-            best = (miss, candidate)
+            best = (miss, rank, pose)
         if miss <= 1.0:
             break
         failed.append(candidate)
-    if best is None:  # nothing reachable: with a reachability test, do not even pick it
+    if best is None:  # nothing executable: with a preparation, do not even pick it
         record = {"rehearsals": 0, "rehearsal_passed": False}
-        if reachable is not None:
+        if prepare is not None:
             return None, {**record, "reachable": False}
-        return candidates[0], record
-    miss, chosen = best
+        return candidates[0], {**record, "candidate_rank": 0}
+    miss, rank, chosen = best
     record = {"rehearsals": len(failed) + (miss <= 1.0),
               "rehearsal_error": miss if math.isfinite(miss) else None,
-              "rehearsal_passed": miss <= 1.0}
+              "rehearsal_passed": miss <= 1.0, "candidate_rank": rank}
     return (chosen if miss <= params.veto else None), record
 
 

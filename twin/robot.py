@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,6 +29,7 @@ from planner.shapes import ObjectShape
 from twin.cell import ARM_JOINTS, HOME_QPOS, Cell, CellLayout, wrist_collision_geoms
 from twin.ik import ArmIK, UnreachableError, tool_target
 from twin.motion import ArmController
+from twin.nudge import NudgeParams
 from twin.physics import ObjectModel, PhysicsExecutor, SettleParams
 from twin.rehearsal import RehearsalParams, candidate_pool
 from twin.suction import Suction, SuctionError, add_suction_welds
@@ -37,6 +39,10 @@ TOOL_BODY = "panda/tool/suction_tool"
 CUP_GEOM = "panda/tool/cup_collision"
 SCAN_QPOS = (math.pi / 2, *HOME_QPOS[1:])
 """Arm posture during scans: the home pose swung aside, out of the camera's view."""
+
+
+class ToolRoomError(UnreachableError):
+    """The suction cup would hit a wall or a taller neighbour on the way to a release."""
 
 
 @dataclass(frozen=True)
@@ -69,14 +75,16 @@ class RobotExecutor(PhysicsExecutor):
     def __init__(self, objects: Sequence[ObjectModel], container: ContainerSpec | None = None,
                  layout: CellLayout | None = None, settle: SettleParams | None = None,
                  params: RobotParams | None = None,
-                 rehearsal: RehearsalParams | None = None) -> None:
+                 rehearsal: RehearsalParams | None = None,
+                 nudge: NudgeParams | None = None) -> None:
         """Builds the cell, the arm-only IK model, suction welds and the controller."""
         self.robot = params or RobotParams()
         self._arm_wall_contacts = 0
         self._max_load = 0.0
         self._carrying = False  # vacuum checked from the lift to the start of the descent
         self._wall_mask = self._arm_mask = np.zeros(0, dtype=bool)  # per geom, set below
-        super().__init__(objects, container, layout, settle, self.robot.record_rate, rehearsal)
+        super().__init__(objects, container, layout, settle, self.robot.record_rate, rehearsal,
+                         nudge)
         self._wall_mask = np.zeros(self.model.ngeom, dtype=bool)
         self._wall_mask[[self.model.geom(n).id for n in Cell.WALL_GEOMS]] = True
         tool = self.model.body(TOOL_BODY).id
@@ -147,12 +155,13 @@ class RobotExecutor(PhysicsExecutor):
         self._heightmap = proposal.heightmap
         self._stage(index)
         ranked = candidate_pool(shape, self.cell.container, placement, proposal)
-        chosen, rehearsal = self._rehearsed(index, ranked, lambda c: self._reachable(index, c))
+        self._nudges, self._skipped = {}, Counter()
+        chosen, rehearsal = self._rehearsed(index, ranked, lambda c: self._prepared(index, c))
         if chosen is None:
             outcome = self._set_aside(index, proposal, rehearsal)
             self.stopwatch.add(outcome.info.pop("timings"))  # execute() reports them
             return outcome
-        candidates = [chosen] + [c for c in ranked if c != chosen]
+        first = rehearsal.get("candidate_rank", 0)
         info: dict = {"body": body, "unreachable": 0, **rehearsal}
         self._arm_wall_contacts, self._max_load = 0, 0.0
         try:
@@ -160,16 +169,21 @@ class RobotExecutor(PhysicsExecutor):
         except (UnreachableError, SuctionError) as exc:
             return self._fail(index, info, f"pick failed: {exc}",
                               dropped=self.suction.lost is not None)
-        for candidate in candidates:
+        order = [first] + [rank for rank in range(len(ranked)) if rank != first]
+        for rank in order:  # the chosen pose, else the next one the arm reaches from here
+            pose = chosen if rank == first else self._prepared(index, ranked[rank])
             try:
-                self._place(index, candidate)
+                if pose is None:
+                    raise UnreachableError("no room")
+                self._place(index, pose)
             except UnreachableError:
                 info["unreachable"] += 1
                 continue
             except SuctionError as exc:
                 return self._fail(index, info, f"dropped in transit: {exc}", dropped=True)
-            info["candidate_rank"] = ranked.index(candidate)
-            info["executed"] = candidate.to_dict()
+            info["candidate_rank"] = rank
+            info["executed"] = pose.to_dict()
+            info.update(self._preparation_record(pose))
             break
         else:
             return self._fail(index, info, "no candidate reachable")
@@ -180,14 +194,14 @@ class RobotExecutor(PhysicsExecutor):
         self._moving = index
         settle_time, stable = self._settle()
         T = self.cell.T_world_container
-        planned_world = T[:3, :3] @ np.asarray(candidate.position) + T[:3, 3]
-        realisation = self._realisation(index, planned_world, candidate.yaw, settle_time, stable)
+        planned_world = T[:3, :3] @ np.asarray(pose.position) + T[:3, 3]
+        realisation = self._realisation(index, planned_world, pose.yaw, settle_time, stable)
         success = realisation.in_container
         if success:
             self._placed.append(index)
         info.update(realisation.to_dict())
         info["arm_wall_contacts"] = self._arm_wall_contacts
-        scan = self._scan(proposal, shape, candidate if success else None)
+        scan = self._scan(proposal, shape, pose if success else None)
         return ExecutionOutcome(heightmap=scan, success=success, info=info)
 
     def _fail(self, index: int, info: dict, reason: str,
@@ -299,22 +313,28 @@ class RobotExecutor(PhysicsExecutor):
             grasp = np.asarray(placement.position) + self._suction_offset(index, placement)
             if not tool_has_room(self._heightmap, self.cell.container, (grasp[0], grasp[1]),
                                  grasp[2] + self.robot.place_clearance, self._cup_radius):
-                raise UnreachableError("no room for the suction cup between the walls and "
-                                       "the neighbours at this pose")
+                raise ToolRoomError("no room for the suction cup between the walls and the "
+                                    "neighbours at this pose")
         transit, release = self._place_poses(index, placement)
         q_transit = self.ik.solve(tool_target(transit, placement.yaw), self.arm.target)
         self.ik.solve(tool_target(release, placement.yaw), q_transit)
         return q_transit
 
-    def _reachable(self, index: int, placement: Placement) -> bool:
-        """Whether the arm can carry object ``index`` down to ``placement``: the cup finds
-        room between walls and neighbours (:func:`twin.tool_room.tool_has_room`) and the IK
-        reaches the whole descent."""
+    def _prepared(self, index: int, placement: Placement) -> Placement | None:
+        """``placement`` nudged into the scanned free space (:mod:`twin.nudge`), if it has
+        room there, the cup finds room between walls and neighbours
+        (:func:`twin.tool_room.tool_has_room`) and the IK reaches the whole descent; else
+        None."""
+        pose = self._nudged(index, placement)
+        if pose is None:
+            return None
         try:
-            self._solve_place(index, placement)
-        except UnreachableError:
-            return False
-        return True
+            self._solve_place(index, pose)
+        except UnreachableError as exc:
+            self._skipped["no room for the cup" if isinstance(exc, ToolRoomError)
+                          else "unreachable"] += 1
+            return None
+        return pose
 
     def _place(self, index: int, placement: Placement) -> None:
         """Moves the held object to ``placement`` (raises UnreachableError before moving)."""
