@@ -14,7 +14,7 @@ import contextlib
 import math
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -34,6 +34,7 @@ from twin.physics import ObjectModel, PhysicsExecutor, SettleParams
 from twin.rehearsal import RehearsalParams, candidate_pool
 from twin.suction import Suction, SuctionError, add_suction_welds
 from twin.tool_room import tool_has_room
+from twin.transit import corridor_height, entry_points
 
 TOOL_BODY = "panda/tool/suction_tool"
 CUP_GEOM = "panda/tool/cup_collision"
@@ -93,6 +94,7 @@ class RobotExecutor(PhysicsExecutor):
         self.suction = Suction(self.model, TOOL_BODY, CUP_GEOM)
         self._cup_radius = float(self.model.geom(CUP_GEOM).size[0])
         self._heightmap: np.ndarray | None = None  # the scan the current plan was made on
+        self._held_radii: dict[str, float] = {}
         self.arm = ArmController(self.model, self.data, self.ik, ARM_JOINTS,
                                  on_step=self._record)
 
@@ -285,16 +287,39 @@ class RobotExecutor(PhysicsExecutor):
             return target
         return np.array([grasp[0], grasp[1], low])
 
-    def _place_poses(self, index: int, placement: Placement) -> tuple[np.ndarray, np.ndarray]:
-        """Tool positions above the container (transit) and at the release of ``placement``."""
+    def _place_paths(self, index: int, placement: Placement) -> Iterator[list[np.ndarray]]:
+        """Tool waypoints (world) down to the release of ``placement``, in order of
+        preference: straight above the release at transit height (the held object clears the
+        rim), then entries at transit height nearer the robot that slope down over the
+        contents to above the release (:mod:`twin.transit`; tall objects on the far side)."""
         T = self.cell.T_world_container
-        origin = T[:3, :3] @ np.asarray(placement.position) + T[:3, 3]
-        grasp = origin + self._suction_offset(index, placement)
-        release = grasp + [0, 0, self.robot.place_clearance]
-        hang = grasp[2] - origin[2]  # how far the held object reaches below the cup
-        transit = np.array([release[0], release[1],
-                            max(release[2], self._rim() + hang + self.robot.transit_clearance)])
-        return transit, release
+        grasp_c = np.asarray(placement.position) + self._suction_offset(index, placement)
+        release = T[:3, :3] @ grasp_c + T[:3, 3] + [0, 0, self.robot.place_clearance]
+        hang = float(self.objects[index].suction_point[2])  # the object reaches this far below
+        high = max(release[2], self._rim() + hang + self.robot.transit_clearance)
+        yield [np.array([release[0], release[1], high]), release]
+        if self._heightmap is None:
+            return
+        container = self.cell.container
+        radius = self._held_radius(index)
+        base = np.linalg.inv(T)[:3, 3]  # the robot's base (world origin), container frame
+        for entry in entry_points(grasp_c[:2], base[:2], container, radius + 0.005):
+            over = corridor_height(self._heightmap, container, entry, grasp_c[:2], radius)
+            low = max(release[2], T[2, 3] + over + hang + self.robot.transit_clearance)
+            if low >= high - 0.01:  # hardly lower than going straight: no better
+                continue
+            door = T[:3, :3] @ [entry[0], entry[1], 0.0] + T[:3, 3]
+            yield [np.array([door[0], door[1], high]), np.array([release[0], release[1], low]),
+                   release]
+
+    def _held_radius(self, index: int) -> float:
+        """How far [m] object ``index`` reaches sideways from its suction point."""
+        name = self.objects[index].name
+        if name not in self._held_radii:
+            points = np.concatenate([np.asarray(h.vertices) for h in self.objects[index].hulls])
+            offset = points[:, :2] - np.asarray(self.objects[index].suction_point)[:2]
+            self._held_radii[name] = float(np.hypot(offset[:, 0], offset[:, 1]).max())
+        return self._held_radii[name]
 
     def _suction_offset(self, index: int, placement: Placement) -> np.ndarray:
         """Suction point of object ``index`` relative to its origin at ``placement`` [m]."""
@@ -305,20 +330,27 @@ class RobotExecutor(PhysicsExecutor):
         """World height of the container's rim [m]."""
         return float(self.cell.T_world_container[2, 3] + self.cell.container.height)
 
-    def _solve_place(self, index: int, placement: Placement) -> np.ndarray:
-        """Joint targets over the container for ``placement``, after checking that the whole
-        descent is reachable and the cup finds room between walls and neighbours
-        (:func:`twin.tool_room.tool_has_room`; raises UnreachableError)."""
+    def _solve_place(self, index: int, placement: Placement) -> list[np.ndarray]:
+        """The tool's waypoints to ``placement`` (:meth:`_place_paths`): the first path the
+        IK reaches all along, after checking that the cup finds room between walls and
+        neighbours (:func:`twin.tool_room.tool_has_room`; raises UnreachableError)."""
         if self._heightmap is not None:
             grasp = np.asarray(placement.position) + self._suction_offset(index, placement)
             if not tool_has_room(self._heightmap, self.cell.container, (grasp[0], grasp[1]),
                                  grasp[2] + self.robot.place_clearance, self._cup_radius):
                 raise ToolRoomError("no room for the suction cup between the walls and the "
                                     "neighbours at this pose")
-        transit, release = self._place_poses(index, placement)
-        q_transit = self.ik.solve(tool_target(transit, placement.yaw), self.arm.target)
-        self.ik.solve(tool_target(release, placement.yaw), q_transit)
-        return q_transit
+        failure = UnreachableError("no path reaches the release")
+        for path in self._place_paths(index, placement):
+            q = self.arm.target
+            try:
+                for point in path:
+                    q = self.ik.solve(tool_target(point, placement.yaw), q)
+            except UnreachableError as exc:
+                failure = exc
+                continue
+            return path
+        raise failure
 
     def _prepared(self, index: int, placement: Placement) -> Placement | None:
         """``placement`` nudged into the scanned free space (:mod:`twin.nudge`), if it has
@@ -338,16 +370,17 @@ class RobotExecutor(PhysicsExecutor):
 
     def _place(self, index: int, placement: Placement) -> None:
         """Moves the held object to ``placement`` (raises UnreachableError before moving)."""
-        self._solve_place(index, placement)
-        transit, release = self._place_poses(index, placement)
-        # A straight line at a safe height: a joint-space move could sag into the walls.
+        path = self._solve_place(index, placement)
+        # Straight lines at safe heights: a joint-space move could sag into the walls.
         lifted = self.data.site(Cell.TOOL_SITE).xpos
-        self.arm.move_straight([transit[0], transit[1], max(transit[2], lifted[2])],
+        self.arm.move_straight([path[0][0], path[0][1], max(path[0][2], lifted[2])],
                                placement.yaw, start_yaw=_yaw_of_tool(self.data))
+        for point in path[1:-1]:
+            self.arm.move_straight(point, placement.yaw)
         self._carrying = False  # the slow final descent may press the object onto the pile
         if self.suction.lost:
             raise SuctionError(self.suction.lost)
-        self.arm.move_straight(release, placement.yaw)
+        self.arm.move_straight(path[-1], placement.yaw)
         if self.suction.lost:
             raise SuctionError(self.suction.lost)
         if self.suction.slip(self.data) > self.robot.max_slip:
