@@ -6,6 +6,10 @@ a safe height while turning to the planned yaw, descends to the planned pose plu
 clearance, releases and retreats out of the camera's view. A placement the IK cannot reach
 falls back to the object's next candidate; one whose object ends outside the container, or
 is lost, counts as failed.
+
+:class:`RobotExecutor` runs the episode and moves the arm; the pick off the staging table
+comes from :class:`twin.picking.Picking`, the tool paths down to a release from
+:class:`twin.placing.Placing`.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import contextlib
 import math
 import time
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -22,7 +26,6 @@ import numpy as np
 
 from planner.container import ContainerSpec
 from planner.episode import ExecutionOutcome
-from planner.meshgen import rotation_z
 from planner.packer import Proposal
 from planner.placement import Placement
 from planner.shapes import ObjectShape
@@ -31,10 +34,11 @@ from twin.ik import ArmIK, UnreachableError, tool_target
 from twin.motion import ArmController
 from twin.nudge import NudgeParams
 from twin.physics import ObjectModel, PhysicsExecutor, SettleParams
+from twin.picking import Picking
+from twin.placing import Placing
 from twin.rehearsal import RehearsalParams, candidate_pool
 from twin.suction import Suction, SuctionError, add_suction_welds
 from twin.tool_room import tool_has_room
-from twin.transit import corridor_height, entry_points
 
 TOOL_BODY = "panda/tool/suction_tool"
 CUP_GEOM = "panda/tool/cup_collision"
@@ -70,8 +74,10 @@ class RobotParams:
     record_rate: float = 30.0
 
 
-class RobotExecutor(PhysicsExecutor):
-    """Executes placements with the simulated arm (planner ``Executor`` protocol)."""
+class RobotExecutor(Picking, Placing, PhysicsExecutor):
+    """Executes placements with the simulated arm (planner ``Executor`` protocol); the pick
+    comes from :class:`twin.picking.Picking`, the release paths from
+    :class:`twin.placing.Placing`."""
 
     def __init__(self, objects: Sequence[ObjectModel], container: ContainerSpec | None = None,
                  layout: CellLayout | None = None, settle: SettleParams | None = None,
@@ -228,107 +234,6 @@ class RobotExecutor(PhysicsExecutor):
         info["dropped_in_container"] = kept
         return ExecutionOutcome(heightmap=self._take_scan().heightmap, success=False,
                                 info=info)
-
-    def _stage(self, index: int) -> None:
-        """Puts the object upright on the staging table and lets it rest."""
-        sx, sy = self.cell.layout.staging_center_xy
-        qadr, vadr = self._qadr(index), self._vadr(index)
-        self._activate(index, True)
-        self.data.qpos[qadr:qadr + 3] = [sx, sy, self.cell.layout.staging_z + 0.001]
-        self.data.qpos[qadr + 3:qadr + 7] = [1.0, 0.0, 0.0, 0.0]
-        self.data.qvel[vadr:vadr + 6] = 0.0
-        mujoco.mj_forward(self.model, self.data)
-        self.arm.hold(0.2)
-
-    def _suction_world(self, index: int) -> np.ndarray:
-        body = self.data.body(self.bodies[index])
-        point = np.asarray(self.objects[index].suction_point, dtype=float)
-        return body.xmat.reshape(3, 3) @ point + body.xpos
-
-    def _pick(self, index: int) -> None:
-        """Approaches, descends onto the suction point, attaches and lifts (as high as the
-        transit needs, or as the arm reaches above the staging table)."""
-        grasp = self._suction_world(index)
-        # Hover above the object's top, not above the suction point: into a mug or bowl the
-        # spot lies deep inside, and a hover at spot height sweeps the cup into the rim.
-        hover = max(grasp[2], self._top_world(index)) + self.robot.approach_height
-        resting = self.data.body(self.bodies[index]).xmat.reshape(3, 3)[:, 2].copy()
-        self.arm.move_to([grasp[0], grasp[1], hover], 0.0)
-        self.arm.move_straight(grasp + [0, 0, 0.001], 0.0)
-        up_now = self.data.body(self.bodies[index]).xmat.reshape(3, 3)[:, 2]
-        tilted = math.degrees(math.acos(float(np.clip(resting @ up_now, -1.0, 1.0))))
-        if tilted > self.robot.max_pick_tilt and self._ball_centres[index] is None:
-            raise SuctionError(f"the cup knocked the object over on the staging table "
-                               f"(tilted it {tilted:.0f} deg)")
-        self.suction.attach(self.data, self.bodies[index])
-        self._carrying = True
-        self.arm.move_straight(self._lift_target(index, grasp), 0.0)
-        if self.suction.lost:
-            raise SuctionError(self.suction.lost)
-
-    def _top_world(self, index: int) -> float:
-        """World height [m] of the highest point of object ``index``'s hulls."""
-        body = self.data.body(self.bodies[index])
-        points = np.concatenate([np.asarray(h.vertices) for h in self.objects[index].hulls])
-        return float((points @ body.xmat.reshape(3, 3).T + body.xpos)[:, 2].max())
-
-    def _lift_target(self, index: int, grasp: np.ndarray) -> np.ndarray:
-        """Where to lift a grasped object: high enough to carry it over the rim, else the
-        highest point above the grasp the arm reaches (the transit climbs the rest)."""
-        hang = float(self.objects[index].suction_point[2])  # object reaches this far below
-        low = grasp[2] + 2 * self.robot.approach_height
-        high = max(low, self._rim() + hang + self.robot.transit_clearance)
-        for z in np.arange(high, low, -0.02):
-            target = np.array([grasp[0], grasp[1], z])
-            try:
-                self.ik.solve(tool_target(target, 0.0), self.arm.target)
-            except UnreachableError:
-                continue
-            return target
-        return np.array([grasp[0], grasp[1], low])
-
-    def _place_paths(self, index: int, placement: Placement) -> Iterator[list[np.ndarray]]:
-        """Tool waypoints (world) down to the release of ``placement``, in order of
-        preference: straight above the release at transit height (the held object clears the
-        rim), then entries at transit height nearer the robot that slope down over the
-        contents to above the release (:mod:`twin.transit`; tall objects on the far side)."""
-        T = self.cell.T_world_container
-        grasp_c = np.asarray(placement.position) + self._suction_offset(index, placement)
-        release = T[:3, :3] @ grasp_c + T[:3, 3] + [0, 0, self.robot.place_clearance]
-        hang = float(self.objects[index].suction_point[2])  # the object reaches this far below
-        high = max(release[2], self._rim() + hang + self.robot.transit_clearance)
-        yield [np.array([release[0], release[1], high]), release]
-        if self._heightmap is None:
-            return
-        container = self.cell.container
-        radius = self._held_radius(index)
-        base = np.linalg.inv(T)[:3, 3]  # the robot's base (world origin), container frame
-        for entry in entry_points(grasp_c[:2], base[:2], container, radius + 0.005):
-            over = corridor_height(self._heightmap, container, entry, grasp_c[:2], radius)
-            low = max(release[2], T[2, 3] + over + hang + self.robot.transit_clearance)
-            if low >= high - 0.01:  # hardly lower than going straight: no better
-                continue
-            door = T[:3, :3] @ [entry[0], entry[1], 0.0] + T[:3, 3]
-            yield [np.array([door[0], door[1], high]), np.array([release[0], release[1], low]),
-                   release]
-
-    def _held_radius(self, index: int) -> float:
-        """How far [m] object ``index`` reaches sideways from its suction point."""
-        name = self.objects[index].name
-        if name not in self._held_radii:
-            points = np.concatenate([np.asarray(h.vertices) for h in self.objects[index].hulls])
-            offset = points[:, :2] - np.asarray(self.objects[index].suction_point)[:2]
-            self._held_radii[name] = float(np.hypot(offset[:, 0], offset[:, 1]).max())
-        return self._held_radii[name]
-
-    def _suction_offset(self, index: int, placement: Placement) -> np.ndarray:
-        """Suction point of object ``index`` relative to its origin at ``placement`` [m]."""
-        return rotation_z(placement.yaw) @ np.asarray(self.objects[index].suction_point,
-                                                       dtype=float)
-
-    def _rim(self) -> float:
-        """World height of the container's rim [m]."""
-        return float(self.cell.T_world_container[2, 3] + self.cell.container.height)
 
     def _solve_place(self, index: int, placement: Placement) -> list[np.ndarray]:
         """The tool's waypoints to ``placement`` (:meth:`_place_paths`): the first path the
