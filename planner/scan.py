@@ -51,10 +51,12 @@ class DepthFrame:
         return container_points(self.depth, self.intrinsics, self.T_container_camera,
                                 container)
 
-    def heightmap(self, container: ContainerSpec) -> ScanResult:
-        """The frame's heightmap on ``container``'s grid (:func:`heightmap_from_depth`)."""
+    def heightmap(self, container: ContainerSpec,
+                  points: np.ndarray | None = None) -> ScanResult:
+        """The frame's heightmap on ``container``'s grid (:func:`heightmap_from_depth`;
+        ``points``: this frame's :meth:`points` when the caller already has them)."""
         return heightmap_from_depth(self.depth, self.intrinsics, self.T_container_camera,
-                                    container)
+                                    container, points=points)
 
 
 def backproject(depth: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
@@ -84,7 +86,8 @@ def container_points(depth: np.ndarray, intrinsics: np.ndarray, T_container_came
 
 
 def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_camera: np.ndarray,
-                         container: ContainerSpec, min_valid_fraction: float = 0.5) -> ScanResult:
+                         container: ContainerSpec, min_valid_fraction: float = 0.5,
+                         points: np.ndarray | None = None) -> ScanResult:
     """Builds the container heightmap from one top-down depth image.
 
     Each cell takes the highest point that falls inside it (conservative: what the gripper
@@ -100,6 +103,7 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
         T_container_camera: 4x4 pose of the camera in the container frame.
         container: the container.
         min_valid_fraction: fewer valid pixels than this is an error.
+        points: the image's :func:`container_points`, when the caller already made them.
 
     Raises:
         InvalidInputError: wrong shapes, a non-rigid pose, or too few valid depth pixels.
@@ -119,7 +123,9 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
             f"depth image has only {fraction:.0%} valid pixels (NaN, inf or <= 0 elsewhere); "
             f"at least {min_valid_fraction:.0%} are needed"
         )
-    x, y, z = container_points(depth, intrinsics, T_container_camera, container).T
+    if points is None:
+        points = container_points(depth, intrinsics, T_container_camera, container)
+    x, y, z = points.T
     ix = np.minimum((x / container.cell_xy).astype(np.int64), container.nx - 1)
     iy = np.minimum((y / container.cell_xy).astype(np.int64), container.ny - 1)
     heights = np.full(container.grid_shape, -np.inf)

@@ -25,7 +25,6 @@ from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh, rotation_z
 from planner.placement import Placement
 from planner.rasterize import cell_heights
-from planner.scan import DepthFrame
 
 
 @dataclass(frozen=True)
@@ -64,10 +63,9 @@ class NudgeParams:
             value = getattr(self, name)
             positive = name in ("cell", "step", "level_step")
             if not (math.isfinite(value) and value >= 0) or (positive and value == 0):
-                raise InvalidInputError(f"nudge {name} must be a non-negative number of "
-                                        f"metres ({name} > 0), got {value!r}" if positive else
-                                        f"nudge {name} must be a non-negative number of "
-                                        f"metres, got {value!r}")
+                kind = "a positive" if positive else "a non-negative"
+                raise InvalidInputError(f"nudge {name} must be {kind} number of metres, got "
+                                        f"{value!r}")
         if not isinstance(self.max_cells, int) or self.max_cells < 8:
             raise InvalidInputError(f"nudge max_cells must be an integer >= 8, got "
                                     f"{self.max_cells!r}")
@@ -230,29 +228,26 @@ def _lift(support: np.ndarray, print_: Footprint, corner: np.ndarray, bottom_z: 
 
 
 class Nudger:
-    """Nudges placements in the latest depth frame (fine heightmap made on first use).
+    """Nudges placements among the points of the latest depth frame.
 
     Footprints are computed once per object name and yaw.
     """
 
     def __init__(self, container: ContainerSpec, params: NudgeParams | None = None) -> None:
-        """A nudger for ``container`` (its size must be a whole number of fine cells)."""
+        """A nudger for ``container``."""
         self.params = params or NudgeParams()
         self.container = container
-        self._frame: DepthFrame | None = None
         self._points: np.ndarray | None = None
         self._prints: dict[tuple[str, float], Footprint] = {}
 
-    def observe(self, frame: DepthFrame) -> None:
-        """The depth frame later nudges read."""
-        self._frame, self._points = frame, None
+    def observe(self, points: np.ndarray) -> None:
+        """The scene points [m] (a depth frame's, container frame) later nudges read."""
+        self._points = points
 
     def points(self) -> np.ndarray:
         """Scene points of the latest frame inside the container [m]."""
-        if self._frame is None:
-            raise InvalidInputError("no depth frame observed yet")
         if self._points is None:
-            self._points = self._frame.points(self.container)
+            raise InvalidInputError("no depth frame observed yet")
         return self._points
 
     def apply(self, name: str, hulls: tuple[TriangleMesh, ...],

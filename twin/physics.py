@@ -147,11 +147,12 @@ class PhysicsExecutor(Settling):
 
     def _take_scan(self) -> ScanResult:
         """Renders and back-projects the depth camera (timed as ``render``); the nudger
-        keeps the frame."""
+        keeps its points."""
         with self.stopwatch.measure("render"):
             frame = self.camera.frame(self.data)
-            self.nudger.observe(frame)
-            return frame.heightmap(self.cell.container)
+            points = frame.points(self.cell.container)
+            self.nudger.observe(points)
+            return frame.heightmap(self.cell.container, points)
 
     def _nudged(self, index: int, placement: Placement) -> Placement | None:
         """``placement`` centred in the scanned free space (:mod:`twin.nudge`), or None when

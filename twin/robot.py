@@ -180,9 +180,10 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
         order = [first] + [rank for rank in range(len(ranked)) if rank != first]
         for rank in order:  # the chosen pose, else the next one the arm reaches from here
             pose = chosen if rank == first else self._prepared(index, ranked[rank])
+            if pose is None:
+                info["unreachable"] += 1
+                continue
             try:
-                if pose is None:
-                    raise UnreachableError("no room")
                 self._place(index, pose)
             except UnreachableError:
                 info["unreachable"] += 1
