@@ -17,6 +17,9 @@ Pipeline of :func:`decompose`:
    ``retry_tolerance`` at ``max_hulls`` keep exactly the hulls they get without the retry,
    so the extra simulation cost is spent only on the thin-walled ones (YCB cups, mug,
    clamps, lego brick, skillet lid).
+5. Thin-wall correction (``planes`` only): hulls still more than ``retry_tolerance`` over
+   the mesh volume after the retry are pressed back towards the wall they cover
+   (:mod:`objectlib.thinwall`, at most ``params.thin_wall_shift`` per point).
 
 Why ``planes`` is the default: on the 58 shared YCB scans CoACD (even with a reduced tree
 search) took 3-70 s per non-convex object, 916 s of CPU for the set, and at a 32-hull cap 15
@@ -26,11 +29,12 @@ the mug at 1.2x even uncapped (86 hulls). The plane splitter works on volume dir
 1-31 s per non-convex object and is deterministic; 48 of the 58 reach 15 % within 96 hulls,
 56 with the adaptive budget (the other 10 retry with up to 256 hulls; eight of them then
 get 126-256 hulls at 1.13x, 065_h_cups 1.14x at the cap). The YCB bowl and plate
-(0.9-1.0 mm scanned walls) stay over: the hull of a curved patch of a thin wall is thicker
-than the wall by about half the patch's sagitta, so the excess falls only as 1/hulls: the
-plane splitter reaches 1.30x / 1.28x at 384 hulls, and compact Voronoi surface patches
-holding both sides of the wall (tried, not kept: no better per hull) 1.16x / 1.21x only
-at 1000. See benchmarks/RESULTS.md, "Object import".
+(0.9-1.0 mm scanned walls) stay over even then: the hull of a curved patch of a thin wall is
+thicker than the wall by about half the patch's sagitta, so the excess falls only as
+1/hulls (the plane splitter reaches 1.30x / 1.28x at 384 hulls, compact Voronoi surface
+patches holding both sides of the wall 1.16x / 1.21x only at 1000). Pressing their 256
+hulls back onto the wall (step 5) brings them to 1.12x, with the hull surfaces closer to the
+mesh than before. See benchmarks/RESULTS.md, "Object import".
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ import numpy as np
 from objectlib.coacd import MCTS_ITERATIONS, MCTS_MAX_DEPTH, MCTS_NODES, run_coacd
 from objectlib.planes import split_pieces
 from objectlib.records import DecompositionError
+from objectlib.thinwall import press_thin_walls
 from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh
 
@@ -56,7 +61,7 @@ __all__ = ["METHODS", "DecompositionError", "DecompositionParams", "Decompositio
 METHODS: tuple[str, ...] = ("planes", "coacd")
 """Decomposition methods: volume-driven plane splitting, or CoACD."""
 
-ALGORITHM_VERSION = 3
+ALGORITHM_VERSION = 4
 """Bumped whenever the pipeline around the splitters changes results (part of :meth:`key`)."""
 
 SPLIT_SHARE = 0.5
@@ -110,6 +115,9 @@ class DecompositionParams:
             [0, 1].
         retry_max_hulls: hull cap of that retry, in [1, 1024]; at most ``max_hulls``
             disables it.
+        thin_wall_shift: ``planes`` only: hulls still more than ``retry_tolerance`` over
+            the mesh volume after the retry are pressed onto the walls they cover, moving no
+            point by more than this [m], in [0, 0.01]; 0 disables the correction.
     """
 
     method: str = "planes"
@@ -123,6 +131,7 @@ class DecompositionParams:
     seed: int = 0
     retry_tolerance: float = 0.15
     retry_max_hulls: int = 256
+    thin_wall_shift: float = 0.001
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -139,6 +148,7 @@ class DecompositionParams:
         _check_number(self, "seed", 0, 2**31 - 1, integer=True)
         _check_number(self, "retry_tolerance", 0.0, 1.0, integer=False)
         _check_number(self, "retry_max_hulls", 1, 1024, integer=True)
+        _check_number(self, "thin_wall_shift", 0.0, 0.01, integer=False)
 
     def key(self) -> dict:
         """Settings that determine the result, as a JSON-ready dict for cache hashing.
@@ -150,9 +160,15 @@ class DecompositionParams:
         key["volume_tolerance"] = float(key["volume_tolerance"])
         key["threshold"] = float(key["threshold"])
         key["retry_tolerance"] = float(key["retry_tolerance"])
-        if self.method != "planes" or self.retry_max_hulls <= self.max_hulls:
-            key.pop("retry_tolerance")  # no retry: these settings change nothing
+        key["thin_wall_shift"] = float(key["thin_wall_shift"])
+        retry = self.method == "planes" and self.retry_max_hulls > self.max_hulls
+        press = self.method == "planes" and self.thin_wall_shift > 0
+        if not retry:  # these settings change nothing
             key.pop("retry_max_hulls")
+        if not (retry or press):
+            key.pop("retry_tolerance")
+        if not press:
+            key.pop("thin_wall_shift")
         key["algorithm"] = ALGORITHM_VERSION
         if self.method == "coacd":
             key["mcts"] = [MCTS_NODES, MCTS_ITERATIONS, MCTS_MAX_DEPTH]
@@ -401,6 +417,10 @@ def decompose(mesh: TriangleMesh, params: DecompositionParams = DecompositionPar
         if sum(h.volume for h in retry) < total:
             hulls, total = retry, sum(h.volume for h in retry)
             cap, tolerance = params.retry_max_hulls, loose
+    if (params.method == "planes" and params.thin_wall_shift > 0
+            and total > (1.0 + params.retry_tolerance) * volume):
+        hulls = press_thin_walls(mesh, hulls, params.volume_tolerance, params.thin_wall_shift)
+        total = sum(h.volume for h in hulls)
     if time.monotonic() > deadline:
         warnings.warn(f"decomposition stopped cutting at the {params.timeout:g} s timeout",
                       DecompositionWarning, stacklevel=2)

@@ -43,8 +43,8 @@ _MIN_EXCESS = 1e-3
 
 
 @dataclass(frozen=True)
-class _Columns:
-    """Vertical solid segments of a closed mesh on an xy grid.
+class SolidColumns:
+    """Vertical solid segments of a closed mesh on an xy grid (:meth:`of`).
 
     Attributes:
         origin: xy of column (0, 0) [m]. pitch: column spacing [m]. shape: columns (nx, ny).
@@ -58,6 +58,12 @@ class _Columns:
     segments: np.ndarray
     table: np.ndarray
 
+    @classmethod
+    def of(cls, mesh: TriangleMesh) -> SolidColumns:
+        """The columns of a closed mesh (:data:`COLUMNS_PER_SIDE` along its larger
+        horizontal extent)."""
+        return _columns(mesh)
+
     def inside(self, points: np.ndarray) -> np.ndarray:
         """Whether each ``float[N, 3]`` point lies in the solid (nearest column)."""
         ij = np.rint((points[:, :2] - self.origin) / self.pitch).astype(np.int64)
@@ -70,7 +76,7 @@ class _Columns:
         return out
 
 
-def _columns(mesh: TriangleMesh) -> _Columns:
+def _columns(mesh: TriangleMesh) -> SolidColumns:
     """Casts vertical rays through the mesh and pairs the hits of each ray into segments."""
     lo, hi = mesh.bounds
     pitch = float((hi - lo)[:2].max()) / COLUMNS_PER_SIDE
@@ -111,7 +117,7 @@ def _columns(mesh: TriangleMesh) -> _Columns:
     slot = rank[entry] // 2
     table = np.full((nx * ny, int(slot.max()) + 1 if len(slot) else 1, 2), np.nan)
     table[c, slot] = segments[:, 2:]
-    return _Columns(origin, pitch, (nx, ny), segments, table)
+    return SolidColumns(origin, pitch, (nx, ny), segments, table)
 
 
 def _clip_triangles(tris: np.ndarray, axis: int, d: float) -> tuple[np.ndarray, np.ndarray]:
@@ -179,7 +185,7 @@ class _Piece:
     hull_volume: float
 
 
-def _hull_points(tris: np.ndarray, lo: np.ndarray, hi: np.ndarray, columns: _Columns
+def _hull_points(tris: np.ndarray, lo: np.ndarray, hi: np.ndarray, columns: SolidColumns
                  ) -> np.ndarray:
     """Points whose hull is the hull of the solid in the cell: clipped surface + corners."""
     corners = _corners(lo, hi)
@@ -187,7 +193,7 @@ def _hull_points(tris: np.ndarray, lo: np.ndarray, hi: np.ndarray, columns: _Col
 
 
 def _piece(tris: np.ndarray, segments: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-           columns: _Columns) -> _Piece:
+           columns: SolidColumns) -> _Piece:
     points = _hull_points(tris, lo, hi, columns)
     return _Piece(tris, segments, lo, hi, points, _hull_volume(points))
 
@@ -207,13 +213,13 @@ def _cells(tris: np.ndarray, lo: np.ndarray, hi: np.ndarray, cuts: list[tuple[in
     return parts
 
 
-def _cut_cost(piece: _Piece, cuts: list[tuple[int, float]], columns: _Columns) -> float:
+def _cut_cost(piece: _Piece, cuts: list[tuple[int, float]], columns: SolidColumns) -> float:
     """Total hull volume [m^3] of the parts the cuts would make."""
     return sum(_hull_volume(_hull_points(tris, lo, hi, columns))
                for tris, lo, hi, _ in _cells(piece.tris, piece.lo, piece.hi, cuts))
 
 
-def _cut(piece: _Piece, cuts: list[tuple[int, float]], columns: _Columns) -> list[_Piece]:
+def _cut(piece: _Piece, cuts: list[tuple[int, float]], columns: SolidColumns) -> list[_Piece]:
     """The non-empty parts the cuts make, with their column segments."""
     out = []
     for tris, lo, hi, path in _cells(piece.tris, piece.lo, piece.hi, cuts):
@@ -225,7 +231,7 @@ def _cut(piece: _Piece, cuts: list[tuple[int, float]], columns: _Columns) -> lis
     return out
 
 
-def _best_cuts(piece: _Piece, columns: _Columns) -> list[tuple[int, float]]:
+def _best_cuts(piece: _Piece, columns: SolidColumns) -> list[tuple[int, float]]:
     """The single or cross cut among the candidates with the smallest total hull volume."""
     v = piece.tris.reshape(-1, 3) if len(piece.tris) else piece.points
     lo, hi = v.min(axis=0), v.max(axis=0)

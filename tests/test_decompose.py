@@ -38,14 +38,11 @@ YCB = Path("/work/shared/objects/ycb")
 CONTAINER = ContainerSpec()
 TOLERANCE = DecompositionParams().volume_tolerance
 
-OVER_TOLERANCE = {
-    "024_bowl": "1.0 mm mean wall: every hull bridges the curvature of its patch",
-    "029_plate": "0.9 mm mean wall",
-}
-"""YCB objects whose hulls exceed the mesh volume by more than 15 % even with the adaptive
-budget (256 hulls: bowl 1.42x, plate 1.39x; 384 hulls: 1.30x / 1.28x). At the 96-hull cap
-eight more were over (mug, skillet lid, two clamps, three cups, lego brick); they now
-retry with up to ``retry_max_hulls`` (see benchmarks/RESULTS.md "Object import")."""
+THIN_WALLED = ("024_bowl", "029_plate")
+"""YCB objects whose 256 hulls exceed the mesh volume by more than 15 % (bowl 1.42x, plate
+1.39x: 0.9-1.0 mm walls); the thin-wall correction brings them within. At the 96-hull cap
+eight more were over (mug, skillet lid, two clamps, three cups, lego brick); they retry
+with up to ``retry_max_hulls`` (see benchmarks/RESULTS.md "Object import")."""
 
 MAX_HULLS_ANY_OBJECT = DecompositionParams().retry_max_hulls
 """No object may need more hulls than this (simulation cost)."""
@@ -175,14 +172,16 @@ def test_planes_timeout_merges_what_it_has() -> None:
 def test_cap_warns_when_over_tolerance() -> None:
     mesh = _tube()
     with pytest.warns(DecompositionWarning, match="exceed the mesh volume"):
-        hulls = decompose(mesh, DecompositionParams(max_hulls=2, retry_max_hulls=2))
+        hulls = decompose(mesh, DecompositionParams(max_hulls=2, retry_max_hulls=2,
+                                                    thin_wall_shift=0.0))
     assert len(hulls) <= 2
 
 
 def test_adaptive_budget_retries_only_objects_over_the_retry_tolerance() -> None:
     tube = _tube()
     with pytest.warns(DecompositionWarning, match="cap 4 hulls"):
-        capped = decompose(tube, DecompositionParams(max_hulls=4, retry_max_hulls=4))
+        capped = decompose(tube, DecompositionParams(max_hulls=4, retry_max_hulls=4,
+                                                     thin_wall_shift=0.0))
     assert hull_volume_ratio(tube, capped) > 1.15  # four hulls cannot follow the ring
     with warnings.catch_warnings():
         warnings.simplefilter("error", DecompositionWarning)  # the retry reaches the target
@@ -218,8 +217,12 @@ def test_params_key_is_json_and_ignores_timeout() -> None:
     assert a.key() != DecompositionParams(max_hulls=32).key()
     assert a.key() != DecompositionParams(method="coacd").key()
     assert a.key() != DecompositionParams(retry_max_hulls=384).key()
-    no_retry = DecompositionParams(max_hulls=256, retry_tolerance=0.5).key()
-    assert no_retry == DecompositionParams(max_hulls=256).key()  # retry off: not in the key
+    assert a.key() != DecompositionParams(thin_wall_shift=0.002).key()
+    no_retry = DecompositionParams(max_hulls=256, retry_tolerance=0.5, thin_wall_shift=0.0)
+    # retry and correction off: neither setting is in the key
+    assert no_retry.key() == DecompositionParams(max_hulls=256, thin_wall_shift=0.0).key()
+    assert DecompositionParams(method="coacd", thin_wall_shift=0.002).key() == \
+        DecompositionParams(method="coacd").key()
 
 
 def test_bad_inputs() -> None:
@@ -247,9 +250,10 @@ def test_agreement_detects_wrong_frame() -> None:
 @pytest.mark.slow
 @pytest.mark.skipif(not (YCB / "manifest.json").exists(), reason="shared YCB meshes missing")
 def test_ycb_hull_quality() -> None:
-    """Every shared YCB object: hull volume within 15 % (except the listed thin shells) with
-    at most ``retry_max_hulls`` hulls, planner heightmaps (rasterised from the hulls) within
-    one z cell of the hulls on >= 95 % of the footprint cells. Uses the default cache (shared
+    """Every shared YCB object: hull volume within 15 % (the thin-walled ones after the
+    correction, their hulls still covering the scanned wall) with at most
+    ``retry_max_hulls`` hulls, planner heightmaps (rasterised from the hulls) within one z
+    cell of the hulls on >= 95 % of the footprint cells. Uses the default cache (shared
     with the physics test)."""
     entries, _ = discover(YCB)
     summary = import_entries(entries, ImportOptions(), ObjectCache(), workers=2)
@@ -261,14 +265,27 @@ def test_ycb_hull_quality() -> None:
         mesh_agreement = _agreement(obj.mesh, obj.hulls, name)
         rows.append(f"{name:28s} {len(obj.hulls):3d} {ratio:6.3f} {agreement:6.3f} "
                     f"{mesh_agreement:6.3f}")
-        within = abs(ratio - 1.0) <= 0.15
-        if within == (name in OVER_TOLERANCE) or agreement < 0.95 or \
-                len(obj.hulls) > MAX_HULLS_ANY_OBJECT:
+        if abs(ratio - 1.0) > 0.15 or agreement < 0.95 or len(obj.hulls) > MAX_HULLS_ANY_OBJECT:
             failures.append(f"{name}: {len(obj.hulls)} hulls, ratio {ratio:.3f}, agreement "
-                            f"{agreement:.3f}, listed as over tolerance: {name in OVER_TOLERANCE}")
+                            f"{agreement:.3f}")
+    for name in THIN_WALLED:  # pressed hulls still cover the scanned wall
+        obj = summary.objects[name]
+        points = obj.mesh.vertices[:: max(1, len(obj.mesh.vertices) // 4000)]
+        outside = np.min([_outside(points, h) for h in obj.hulls], axis=0)
+        if np.percentile(outside, 95) > 0.0005 or outside.max() > 0.0015:
+            failures.append(f"{name}: mesh surface up to {outside.max() * 1000:.2f} mm outside "
+                            f"its hulls (p95 {np.percentile(outside, 95) * 1000:.2f} mm)")
     print("\nname hulls volume-ratio agreement(hull shape) agreement(mesh shape)")
     print("\n".join(rows))
     assert not failures, "\n".join(failures)
+
+
+def _outside(points: np.ndarray, hull: TriangleMesh) -> np.ndarray:
+    """How far [m] each point lies outside the convex ``hull`` (0 inside)."""
+    from scipy.spatial import ConvexHull
+
+    planes = ConvexHull(hull.vertices).equations
+    return np.maximum((points @ planes[:, :3].T + planes[:, 3]).max(axis=1), 0.0)
 
 
 def test_a_failed_retry_keeps_the_first_hulls(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -285,5 +302,6 @@ def test_a_failed_retry_keeps_the_first_hulls(monkeypatch: pytest.MonkeyPatch) -
 
     monkeypatch.setattr(module, "_hulls", fails_on_retry)
     with pytest.warns(DecompositionWarning, match="cap 4 hulls"):
-        hulls = decompose(tube, DecompositionParams(max_hulls=4, retry_max_hulls=48))
+        hulls = decompose(tube, DecompositionParams(max_hulls=4, retry_max_hulls=48,
+                                                    thin_wall_shift=0.0))
     assert calls == [4, 48] and 0 < len(hulls) <= 4
