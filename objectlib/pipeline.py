@@ -77,7 +77,8 @@ def _color(name: str) -> tuple[float, float, float]:
 
 def _hulls(entry: SourceEntry, mesh: TriangleMesh, transform: np.ndarray, scale: float,
            options: ImportOptions, notes: list[str]) -> tuple[TriangleMesh, ...]:
-    from objectlib.decompose import DecompositionError, convex_hull, decompose
+    from objectlib.decompose import DecompositionError, decompose
+    from objectlib.hulls import convex_hull
 
     if entry.collision:
         hulls = []

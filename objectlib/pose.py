@@ -180,7 +180,7 @@ def _top_grid(mesh: TriangleMesh, radius: float) -> _TopGrid:
 
 def _trapped(mesh: TriangleMesh, grid: _TopGrid) -> float:
     """Cavity volume under the mesh closed off by its convex hull, over the bounding box."""
-    from objectlib.decompose import convex_hull
+    from objectlib.hulls import convex_hull
 
     hull = convex_hull(mesh.vertices)
     if hull is None:

@@ -18,11 +18,9 @@ from objectlib.decompose import (
     DecompositionError,
     DecompositionParams,
     DecompositionWarning,
-    convex_hull,
     decompose,
-    merge_hulls,
-    reduced_hull,
 )
+from objectlib.hulls import convex_hull, merge_hulls, reduced_hull
 from objectlib.layouts import discover
 from objectlib.pipeline import import_entries
 from objectlib.planes import split_pieces

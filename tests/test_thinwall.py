@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from objectlib.decompose import DecompositionParams, DecompositionWarning, convex_hull, decompose
+from objectlib.decompose import DecompositionParams, DecompositionWarning, decompose
+from objectlib.hulls import convex_hull
 from objectlib.planes import SolidColumns
 from objectlib.quality import hull_volume_ratio
 from objectlib.thinwall import press, solid_volume
