@@ -25,13 +25,10 @@ import numpy as np
 
 from planner import limit_threads
 from sdfpack.record import parse_size, record_video, run_objects
+from twin.render import FrameRenderer
+from twin.replay import build_replay_model, load_trajectory
 from twin.runlog import read_run
-from twin.video import (
-    FrameRenderer,
-    VideoOptions,
-    build_replay_model,
-    load_trajectory,
-)
+from twin.video import VideoOptions
 
 
 @dataclass(frozen=True)

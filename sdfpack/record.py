@@ -22,21 +22,13 @@ from rich.progress import (
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
+from twin.encode import FrameSink
 from twin.inset import paste_inset, run_insets
 from twin.physics import ObjectModel
+from twin.render import FrameRenderer
+from twin.replay import build_replay_model, frame_indices, load_trajectory, step_captions
 from twin.runlog import RunData, RunDirError, read_run
-from twin.video import (
-    CAMERAS,
-    FORMATS,
-    FrameRenderer,
-    FrameSink,
-    VideoError,
-    VideoOptions,
-    build_replay_model,
-    frame_indices,
-    load_trajectory,
-    step_captions,
-)
+from twin.video import CAMERAS, FORMATS, VideoError, VideoOptions
 
 
 def add_record_arguments(parser: argparse.ArgumentParser) -> None:

@@ -12,8 +12,10 @@ import trimesh
 from planner.catalog import builtin_catalog
 from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh, box
-from twin.bodies import BodyParams, add_object_body, floor_scene, hull_mass_properties
+from twin.bodies import BodyParams, add_object_body
+from twin.hull_mass import hull_mass_properties
 from twin.settle import check_warnings, drop_on_floor
+from twin.world import floor_scene
 
 DRIFT_TOL = 0.005  # [m]
 TILT_TOL = math.radians(5.0)  # [rad]

@@ -25,18 +25,13 @@ from sdfpack.record import (
     run_record,
     video_options,
 )
-from twin import video
+from twin import render
 from twin.inset import colour_map, paste_inset, run_insets
 from twin.lowpoly import VISUAL_GROUP
+from twin.render import FrameRenderer
+from twin.replay import build_replay_model, frame_indices, load_trajectory
 from twin.runlog import RunDirError, read_run
-from twin.video import (
-    FrameRenderer,
-    VideoError,
-    VideoOptions,
-    build_replay_model,
-    frame_indices,
-    load_trajectory,
-)
+from twin.video import VideoError, VideoOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 SEQUENCE = {"seed": 0, "objects": ["shoe_box", "soda_can", "tea_box"],
@@ -198,7 +193,7 @@ def test_renderer_failure_suggests_osmesa(runs: Path, tmp_path: Path,
     def no_context(*args, **kwargs):
         raise RuntimeError("eglInitialize failed")
 
-    monkeypatch.setattr(video.mujoco, "Renderer", no_context)
+    monkeypatch.setattr(render.mujoco, "Renderer", no_context)
     with pytest.raises(VideoError, match="try MUJOCO_GL=osmesa"):
         record(runs / "robot", tmp_path / "x.mp4", VideoOptions(width=160, height=120))
     assert not list(tmp_path.iterdir())
@@ -230,7 +225,7 @@ def test_antialias_sets_multisampling_and_smooths_edges(runs: Path) -> None:
     for antialias in (False, True):
         renderer = FrameRenderer(cell, model, VideoOptions(width=320, height=240,
                                                            antialias=antialias))
-        assert model.vis.quality.offsamples == (video.MULTISAMPLES if antialias else 0)
+        assert model.vis.quality.offsamples == (render.MULTISAMPLES if antialias else 0)
         frames[antialias] = renderer.render(qpos[-1], "").astype(int)
         renderer.close()
     colours = {k: len(np.unique(f.reshape(-1, 3), axis=0)) for k, f in frames.items()}
@@ -243,9 +238,9 @@ def test_shadow_map_covers_the_cell(runs: Path) -> None:
     cell, model, _ = _replay(runs)
     assert model.stat.extent > 5.0  # the parking spots stretch the model
     FrameRenderer(cell, model, VideoOptions(width=320, height=240)).close()
-    assert model.stat.extent * model.vis.map.shadowclip == pytest.approx(video.SHADOW_HALF_WIDTH)
-    assert model.vis.quality.shadowsize == video.SHADOW_SIZE
-    assert model.stat.extent * model.vis.map.zfar == pytest.approx(video.DEPTH_RANGE)
+    assert model.stat.extent * model.vis.map.shadowclip == pytest.approx(render.SHADOW_HALF_WIDTH)
+    assert model.vis.quality.shadowsize == render.SHADOW_SIZE
+    assert model.stat.extent * model.vis.map.zfar == pytest.approx(render.DEPTH_RANGE)
 
 
 def test_skybox_only_where_a_view_sees_the_sky(runs: Path) -> None:
@@ -268,9 +263,9 @@ def test_parked_bodies_are_not_drawn_and_not_missed(runs: Path) -> None:
     renderer = FrameRenderer(cell, model, VideoOptions(width=320, height=240))
     culled = renderer.render(qpos[0], "step 0")
     groups = model.geom_group[renderer._objects]
-    assert (groups == video.HIDDEN_GROUP).any() and (groups == VISUAL_GROUP).any()
+    assert (groups == render.HIDDEN_GROUP).any() and (groups == VISUAL_GROUP).any()
     renderer._objects = renderer._objects[:0]  # now draw every body
-    model.geom_group[model.geom_group == video.HIDDEN_GROUP] = VISUAL_GROUP
+    model.geom_group[model.geom_group == render.HIDDEN_GROUP] = VISUAL_GROUP
     assert np.array_equal(renderer.render(qpos[0], "step 0"), culled)
     renderer.close()
 

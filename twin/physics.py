@@ -24,7 +24,7 @@ from planner.packer import Proposal
 from planner.placement import Placement
 from planner.scan import ScanResult, fuse_prediction
 from planner.shapes import ObjectShape
-from twin.bodies import add_object_body, apply_physics_options
+from twin.bodies import add_object_body
 from twin.camera import ScanCamera
 from twin.cell import Cell, CellLayout, build_cell
 from twin.nudge import Nudge, NudgeParams, Nudger
@@ -33,6 +33,7 @@ from twin.rehearsal import RehearsalParams, candidate_pool, choose_candidate
 from twin.settling import SettleParams, Settling
 from twin.stopwatch import Stopwatch
 from twin.symmetry import ball_centre, revolution_axis
+from twin.world import apply_physics_options
 
 PARKING_Z = -20.0  # [m] height of the parking spots
 PARKING_PITCH = 0.6  # [m] spacing of parking spots

@@ -19,7 +19,8 @@ import numpy as np
 
 from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh
-from twin.bodies import DEFAULT_BODY_PARAMS, BodyParams, add_object_body, floor_scene
+from twin.bodies import DEFAULT_BODY_PARAMS, BodyParams, add_object_body
+from twin.world import floor_scene
 
 SETTLE_WINDOW = 0.2
 """Time in [s] the object must stay below the speed tolerance to count as settled."""

@@ -1,0 +1,133 @@
+"""Replay data of a twin run: its trajectory, its rebuilt model, frame timing and captions.
+
+The run's model is rebuilt from ``run.json`` (same cell, one free body per ``"bodies"`` entry in
+order, so the trajectory's qpos fits), with the Panda's display meshes decimated
+(:mod:`twin.lowpoly`) because every render pass costs CPU time with software OpenGL. Each output
+frame shows the nearest trajectory frame; each step gets a caption for the overlay.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from planner.container import ContainerSpec
+from twin.bodies import add_object_body
+from twin.cell import Cell, build_cell
+from twin.lowpoly import decimate_visual_meshes
+from twin.physics import PARKING_PITCH, PARKING_Z, ObjectModel
+from twin.runlog import RunData, RunDirError
+from twin.world import apply_physics_options
+
+NO_TRAJECTORY = "run has no trajectory: record needs a physics or robot run"
+LAYOUT_MISMATCH = "run was recorded with another cell layout"
+ROBOT_PREFIX = "panda/"  # names of the arm's meshes in the cell
+ROBOT_KEEP = 0.3  # fraction of the arm's display triangles kept (126,562 -> about 40,000)
+ROBOT_MIN_FACES = 400  # smaller arm meshes are drawn as they are
+
+
+def load_trajectory(run: RunData) -> tuple[np.ndarray, np.ndarray]:
+    """The run's trajectory: times ``[T]`` [s] and qpos ``[T, nq]``.
+
+    Raises:
+        RunDirError: a geometric run, no or an unreadable ``trajectory.npz``.
+    """
+    file = run.path / "trajectory.npz"
+    if run.run.get("mode") == "geometric" or "bodies" not in run.run or not file.is_file():
+        raise RunDirError(f"run '{run.path}': {NO_TRAJECTORY}")
+    try:
+        with np.load(file, allow_pickle=False) as data:
+            times, qpos = np.asarray(data["time"], float), np.asarray(data["qpos"], float)
+    except (OSError, ValueError, KeyError) as exc:
+        raise RunDirError(f"run '{run.path}': trajectory.npz is unreadable: {exc}") from None
+    if times.ndim != 1 or qpos.ndim != 2 or len(times) != len(qpos) or len(times) == 0:
+        raise RunDirError(f"run '{run.path}': trajectory.npz has inconsistent shapes")
+    return times, qpos
+
+
+def build_replay_model(run: RunData, objects: Mapping[str, ObjectModel], nq: int,
+                       size: tuple[int, int]) -> tuple[Cell, mujoco.MjModel]:
+    """Rebuilds the run's model: its cell plus one free body per ``run.json`` body, in order.
+
+    ``objects`` are the processed objects (with hulls) by name, ``nq`` the trajectory's qpos
+    width, ``size`` the largest offscreen frame (width, height). The arm's display meshes are
+    decimated to :data:`ROBOT_KEEP` of their triangles (collision meshes are kept).
+
+    Raises:
+        RunDirError: an unknown object, or nq / free-joint addresses differ from the run.
+    """
+    try:
+        container = ContainerSpec(**run.run["container"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RunDirError(f"run '{run.path}': bad container record: {exc}") from None
+    cell = build_cell(container)
+    apply_physics_options(spec := cell.spec)
+    decimate_visual_meshes(spec, spec.copy().compile(), ROBOT_PREFIX, ROBOT_KEEP,
+                           ROBOT_MIN_FACES)
+    bodies: dict = run.run["bodies"]
+    side = max(1, int(np.ceil(np.sqrt(len(bodies)))))
+    for i, (body, record) in enumerate(bodies.items()):
+        obj = objects.get(record.get("object"))
+        if obj is None:
+            raise RunDirError(f"run '{run.path}': object '{record.get('object')}' of body "
+                              f"{body} is not in the object set '{run.run.get('objects_spec')}'")
+        park = [(i % side) * PARKING_PITCH, (i // side) * PARKING_PITCH, PARKING_Z]
+        add_object_body(spec, body, obj.hulls, obj.mass, np.asarray(obj.com), park,
+                        [1, 0, 0, 0], visual=obj.visual, rgba=(*obj.color_rgb, 1.0))
+    spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, size[0])
+    spec.visual.global_.offheight = max(spec.visual.global_.offheight, size[1])
+    model = spec.compile()
+    same = model.nq == nq and all(
+        int(model.joint(f"{body}/free").qposadr[0]) == int(record.get("qposadr", -1))
+        for body, record in bodies.items())
+    if not same:
+        raise RunDirError(f"run '{run.path}': {LAYOUT_MISMATCH} (model nq {model.nq}, "
+                          f"trajectory nq {nq})")
+    return cell, model
+
+
+def frame_indices(times: np.ndarray, fps: float, speed: float) -> np.ndarray:
+    """Trajectory frame shown in each output frame (nearest in time)."""
+    count = int(np.floor(float(times[-1] - times[0]) * fps / speed + 1e-9)) + 1
+    wanted = times[0] + np.arange(count) * speed / fps
+    if len(times) == 1:
+        return np.zeros(count, dtype=int)
+    right = np.clip(np.searchsorted(times, wanted), 1, len(times) - 1)
+    return (right - (wanted - times[right - 1] <= times[right] - wanted)).astype(int)
+
+
+def step_captions(run: RunData, times: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Step index of every trajectory frame and one overlay caption per step (+1 final)."""
+    starts, caption, volume, height = [], [], 0.0, 0.0
+    floor_area = float(run.run["container"]["width"]) * float(run.run["container"]["depth"])
+    method = run.run.get("config", {}).get("method", "?")
+    objects = run.run.get("objects", {})
+    for step in run.steps:
+        index = int(step.get("index", len(starts)))
+        name = (step.get("placement") or {}).get("object_name") or "-"
+        compact = volume / (height * floor_area) if height > 0 else 0.0
+        caption.append(f"step {index}  {name}  {method}\npacked {volume * 1e6:,.0f} cm3  "
+                       f"compactness {compact:.3f}")
+        arrays = _step_arrays(run.path / "steps" / f"{index:04d}.npz")
+        starts.append(float(arrays["trajectory_time"][0]) if "trajectory_time" in arrays
+                      else np.inf)
+        if "heightmap_after" in arrays:
+            height = max(height, float(np.max(arrays["heightmap_after"])))
+        if step.get("success") and name in objects:
+            volume += float(objects[name].get("volume", 0.0))
+    compact = volume / (height * floor_area) if height > 0 else 0.0
+    caption.append(f"done  {method}\npacked {volume * 1e6:,.0f} cm3  compactness {compact:.3f}")
+    steps = np.maximum(np.searchsorted(np.asarray(starts), times, side="right") - 1, 0)
+    return steps, caption
+
+
+def _step_arrays(file: Path) -> dict[str, np.ndarray]:
+    """The non-empty trajectory times and heightmap of a step file ({} if it is missing)."""
+    if not file.is_file():
+        return {}
+    with np.load(file, allow_pickle=False) as data:
+        return {k: data[k] for k in ("trajectory_time", "heightmap_after")
+                if k in data.files and data[k].size}
