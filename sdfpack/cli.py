@@ -18,7 +18,7 @@ from twin.runlog import RunDirError
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
-    from sdfpack.bench import add_bench_arguments
+    from sdfpack.bench_args import add_bench_arguments
     from sdfpack.objects_cli import add_objects_arguments
     from sdfpack.pack import add_pack_arguments
     from sdfpack.record import add_record_arguments

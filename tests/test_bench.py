@@ -13,8 +13,11 @@ import pytest
 import trimesh
 from rich.console import Console
 
-from sdfpack.bench import GENETIC, BenchSettings, add_bench_arguments, plan_tasks, run_bench
-from sdfpack.report import CaseRecord, mean_ci, summarize, t_quantile_975
+from sdfpack.bench import run_bench
+from sdfpack.bench_args import GENETIC, BenchSettings, add_bench_arguments
+from sdfpack.bench_records import CaseRecord
+from sdfpack.bench_stats import mean_ci, summarize, t_quantile_975
+from sdfpack.bench_tasks import plan_tasks
 
 METHODS = ("sdf", "dblf")
 ORDERS = ("fixed", "controllable")

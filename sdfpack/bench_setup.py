@@ -1,0 +1,135 @@
+"""Setup of a ``sdfpack bench`` output directory: the sequences, ``config.json``, the checks
+that a resumed run keeps the same protocol, and the tasks still to run."""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+
+from planner.errors import InvalidInputError, UnknownNameError
+from planner.sequences import SequenceSet, generate_sequences, load_sequences, save_sequences
+from planner.shapes import ObjectShape
+from sdfpack.bench_args import DEFAULT_CASES, GENETIC, BenchSettings
+from sdfpack.bench_records import record_path, write_atomic
+from sdfpack.bench_tasks import (
+    GENETIC_GENERATIONS,
+    GENETIC_POPULATION,
+    Task,
+    WorkerContext,
+    plan_tasks,
+)
+from sdfpack.objects import load_object_set
+
+PROTOCOL_KEYS = ("mode", "container_spec", "objects", "object_names", "buffer")
+"""Config entries that must agree between a run and the records it resumes."""
+
+
+def _sequences(settings: BenchSettings, names: Sequence[str]) -> SequenceSet:
+    if settings.sequences is None:
+        cases = settings.cases or DEFAULT_CASES
+        return generate_sequences(names, cases, settings.length, settings.seed)
+    loaded = load_sequences(settings.sequences, objects=sorted(names))
+    cases = settings.cases or len(loaded.sequences)
+    if cases > len(loaded.sequences):
+        raise InvalidInputError(f"--cases {cases}: sequence file '{settings.sequences}' holds "
+                                f"only {len(loaded.sequences)} sequences")
+    used = loaded.sequences[:cases]
+    unknown = sorted({n for s in used for n in s} - set(names))
+    if unknown:
+        raise UnknownNameError("object", unknown[0], names)
+    return SequenceSet(seed=loaded.seed, objects=loaded.objects, sequences=used)
+
+
+def _config(settings: BenchSettings, shapes: dict[str, ObjectShape], sequences: SequenceSet,
+            notes: Sequence[str], warnings: Sequence[str]) -> dict:
+    import torch
+
+    return {
+        "format": 1, "mode": settings.mode, "container": settings.container.label(),
+        "container_spec": asdict(settings.container), "objects": settings.objects,
+        "object_names": sorted(shapes), "buffer": settings.buffer, "seed": settings.seed,
+        "length": max((len(s) for s in sequences.sequences), default=0),
+        "cases": len(sequences.sequences),
+        "sequences_source": str(settings.sequences) if settings.sequences else "generated",
+        "methods": list(settings.methods), "orders": list(settings.orders),
+        "workers": settings.workers, "genetic_cases": settings.genetic_cases,
+        "genetic": {"generations": GENETIC_GENERATIONS, "population": GENETIC_POPULATION},
+        "notes": list(notes), "object_warnings": list(warnings),
+        "versions": {"python": platform.python_version(), "numpy": np.__version__,
+                     "torch": torch.__version__},
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def _difference(key: str, old: object, new: object) -> str:
+    if isinstance(old, list) and isinstance(new, list):
+        gone = sorted(set(map(str, old)) - set(map(str, new)))[:3]
+        added = sorted(set(map(str, new)) - set(map(str, old)))[:3]
+        return f"{key} differ: missing now {gone or 'none'}, new {added or 'none'}"
+    return f"{key} was {old!r}, now {new!r}"
+
+
+def _check_resume(out: Path, config: dict, sequences: SequenceSet) -> SequenceSet:
+    """Refuses to mix records of another protocol; returns the sequences to store."""
+    old_path = out / "config.json"
+    if old_path.is_file():
+        old = json.loads(old_path.read_text())
+        for key in PROTOCOL_KEYS:
+            if old.get(key) != config[key]:
+                raise InvalidInputError(
+                    f"'{out}' holds results of another run "
+                    f"({_difference(key, old.get(key), config[key])}); use another --out"
+                )
+    seq_path = out / "sequences.json"
+    if not seq_path.is_file():
+        return sequences
+    old_set = load_sequences(seq_path)
+    for case, (a, b) in enumerate(zip(old_set.sequences, sequences.sequences, strict=False)):
+        if a != b:
+            raise InvalidInputError(
+                f"'{seq_path}' differs from this run's sequences at case {case}; use another "
+                f"--out or pass --sequences {seq_path}"
+            )
+    return old_set if len(old_set.sequences) > len(sequences.sequences) else sequences
+
+
+def prepare_run(settings: BenchSettings,
+                console: Console) -> tuple[WorkerContext, list[Task], list[str]]:
+    """Loads the objects and sequences, plans the tasks and writes ``sequences.json`` and
+    ``config.json`` (after checking that a resumed ``--out`` used the same protocol).
+
+    Returns:
+        The context the tasks run in, every task of the run and notes about skipped ones.
+
+    Raises:
+        InvalidInputError: bad sequences, an unavailable method or another run's ``--out``.
+    """
+    loaded = load_object_set(settings.objects, settings.container)
+    for warning in loaded.warnings:
+        console.print(f"[yellow]warning[/] {warning}")
+    if GENETIC in settings.methods and "controllable" in settings.orders:
+        try:
+            import planner.genetic  # noqa: F401
+        except ImportError as exc:
+            raise InvalidInputError(f"method '{GENETIC}' is unavailable: {exc}") from None
+    sequences = _sequences(settings, list(loaded.shapes))
+    tasks, notes = plan_tasks(settings, len(sequences.sequences))
+    config = _config(settings, loaded.shapes, sequences, notes, loaded.warnings)
+    stored = _check_resume(settings.out, config, sequences)
+    save_sequences(stored, settings.out / "sequences.json")
+    write_atomic(settings.out / "config.json", json.dumps(config, indent=1))
+    ctx = WorkerContext(settings.container, loaded.shapes, sequences, settings.buffer,
+                        settings.seed)
+    return ctx, tasks, notes
+
+
+def pending_tasks(out: Path, tasks: Iterable[Task]) -> list[Task]:
+    """The tasks that have no record under ``out`` yet."""
+    return [t for t in tasks if not record_path(out, t.order, t.method, t.case).is_file()]
