@@ -51,12 +51,12 @@ class DepthFrame:
         return container_points(self.depth, self.intrinsics, self.T_container_camera,
                                 container)
 
-    def heightmap(self, container: ContainerSpec,
-                  points: np.ndarray | None = None) -> ScanResult:
+    def heightmap(self, container: ContainerSpec, points: np.ndarray | None = None,
+                  cell_margin: float = 0.0) -> ScanResult:
         """The frame's heightmap on ``container``'s grid (:func:`heightmap_from_depth`;
         ``points``: this frame's :meth:`points` when the caller already has them)."""
         return heightmap_from_depth(self.depth, self.intrinsics, self.T_container_camera,
-                                    container, points=points)
+                                    container, points=points, cell_margin=cell_margin)
 
 
 def backproject(depth: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
@@ -87,11 +87,17 @@ def container_points(depth: np.ndarray, intrinsics: np.ndarray, T_container_came
 
 def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_camera: np.ndarray,
                          container: ContainerSpec, min_valid_fraction: float = 0.5,
-                         points: np.ndarray | None = None) -> ScanResult:
+                         points: np.ndarray | None = None, cell_margin: float = 0.0
+                         ) -> ScanResult:
     """Builds the container heightmap from one top-down depth image.
 
     Each cell takes the highest point that falls inside it (conservative: what the gripper
     must clear); points on the walls' inner faces and outside the container are dropped.
+    With a ``cell_margin``, points in the band that wide along a cell's border count only
+    for a cell no point lands farther inside: an edge reaching a few millimetres into a cell
+    does not raise the whole cell. That is for callers that check the last millimetres
+    against the points themselves (the twin's nudge), not for clearance planning on the
+    heightmap alone.
     A cell no point reached takes the highest point of its column hidden behind something
     the camera saw (:func:`visibility_bound`): below the occluding rays anything may be there,
     above them the camera saw free space. Where the column meets invalid pixels there is no
@@ -104,9 +110,11 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
         container: the container.
         min_valid_fraction: fewer valid pixels than this is an error.
         points: the image's :func:`container_points`, when the caller already made them.
+        cell_margin: width [m] of the border band, in [0, cell / 4].
 
     Raises:
-        InvalidInputError: wrong shapes, a non-rigid pose, or too few valid depth pixels.
+        InvalidInputError: wrong shapes, a non-rigid pose, too few valid depth pixels, or a
+            margin out of range.
     """
     depth = np.asarray(depth)
     if depth.ndim != 2 or min(depth.shape) < 2:
@@ -116,6 +124,9 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
     rotation = T_container_camera[:3, :3]
     if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
         raise InvalidInputError("T_container_camera does not hold a rotation")
+    if not 0.0 <= cell_margin <= container.cell_xy / 4:  # NaN fails too
+        raise InvalidInputError(f"cell_margin must be in [0, {container.cell_xy / 4:g}] m, got "
+                                f"{cell_margin!r}")
     valid = np.isfinite(depth) & (depth > 0)
     fraction = float(valid.mean())
     if fraction < min_valid_fraction:
@@ -131,6 +142,8 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
     heights = np.full(container.grid_shape, -np.inf)
     np.maximum.at(heights, (ix, iy), z)
     observed = np.isfinite(heights)
+    if cell_margin > 0:
+        heights = _trimmed(heights, x, y, z, ix, iy, container.cell_xy, cell_margin)
 
     if not observed.all():
         bound, unknown = visibility_bound(depth, intrinsics, T_container_camera, container,
@@ -140,6 +153,18 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
                                                        bound))
     heightmap = np.clip(heights, 0.0, container.height).astype(np.float32)
     return ScanResult(heightmap=heightmap, observed=observed, valid_fraction=fraction)
+
+
+def _trimmed(heights: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, ix: np.ndarray,
+             iy: np.ndarray, cell: float, margin: float) -> np.ndarray:
+    """Per cell the highest point at least ``margin`` inside its border; ``heights`` (the
+    highest of all its points) where no point is that far inside."""
+    fx, fy = x / cell - ix, y / cell - iy
+    band = margin / cell
+    inner = (fx >= band) & (fx <= 1.0 - band) & (fy >= band) & (fy <= 1.0 - band)
+    trimmed = np.full(heights.shape, -np.inf)
+    np.maximum.at(trimmed, (ix[inner], iy[inner]), z[inner])
+    return np.where(np.isfinite(trimmed), trimmed, heights)
 
 
 def fuse_prediction(scan: ScanResult, predicted: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ def resumed_args(args: argparse.Namespace) -> argparse.Namespace:
                    "rehearse": run.get("rehearsal", {}).get("enabled", True),
                    # runs before the nudge: grid poses, 4 mm clearance
                    "nudge": run.get("nudge", {}).get("enabled", False),
+                   "scan_margin": run.get("nudge", {}).get("scan_margin", 0.0),
                    "clearance": 1000 * run.get("clearance", 0.004)}
     except (KeyError, TypeError) as exc:
         raise RunDirError(f"run '{args.out}' lacks the settings to resume it: {exc}") from None

@@ -21,7 +21,7 @@ from sdfpack.objects import set_entries
 
 def hulled_objects(args: argparse.Namespace, container: ContainerSpec, names: set[str],
                     console: Console) -> dict:
-    """Processed objects with collision hulls (CoACD, cached) for the named objects only."""
+    """Processed objects with collision hulls (cached) for the named objects only."""
     entries, _ = set_entries(args.objects)
     wanted = [e for e in entries if e.name in names]
     columns = (TextColumn("[bold]collision hulls"), BarColumn(), MofNCompleteColumn(),
@@ -82,7 +82,9 @@ def nudge_params(args: argparse.Namespace):
     """Nudge settings of a twin run (``--no-nudge`` switches it off)."""
     from twin.nudge import NudgeParams
 
-    return NudgeParams(enabled=getattr(args, "nudge", True))
+    margin = getattr(args, "scan_margin", None)  # a resumed run keeps its own
+    return NudgeParams(enabled=getattr(args, "nudge", True),
+                       **({} if margin is None else {"scan_margin": float(margin)}))
 
 
 def twin_clearance(args: argparse.Namespace) -> float:

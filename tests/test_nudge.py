@@ -103,6 +103,15 @@ def test_invalid_nudge_params_are_errors(field: str, value: float) -> None:
         NudgeParams(**{field: value})
 
 
+def test_scan_margin_follows_the_nudge() -> None:
+    assert NudgeParams().cell_margin == NudgeParams().scan_margin > 0
+    assert NudgeParams(enabled=False).cell_margin == 0.0
+    with pytest.raises(InvalidInputError, match="scan_margin"):
+        NudgeParams(scan_margin=0.006)  # more than max_shift: the nudge could not clear it
+    with pytest.raises(InvalidInputError, match="scan_margin"):
+        NudgeParams(scan_margin=-0.001)
+
+
 def _box_object(name: str, size: float) -> ConvexObject:
     mesh = box(size, size, 0.05)
     return ConvexObject(name, (mesh,), 0.2, mesh.centroid, mesh, (0.6, 0.4, 0.2),
@@ -125,6 +134,9 @@ def test_the_twin_executes_nudged_poses_that_keep_clear_of_walls_and_neighbours(
             assert outcome.success and outcome.info["position_drift"] < 0.003, outcome.info
             assert outcome.info["nudge"]["gap"] > outcome.info["nudge"]["gap_before"]
             assert outcome.info["executed"]["position"] != list(planned.position)
+        # The scan the planner gets ignores the 1.5-2.5 mm the nudged cubes reach past their
+        # cells (``scan_margin``): the 6 cm cube spans y cells 0-5 plus its gap to the wall.
+        assert scan[6:12, :6].min() > 0.04 and scan[6:12, 6].max() < 0.01
         inverse = np.linalg.inv(executor.cell.T_world_container)
         cube6, cube5 = (inverse[:3, :3] @ executor.data.body(b).xpos + inverse[:3, 3]
                         for b in executor.bodies)

@@ -73,3 +73,22 @@ def test_resuming_a_finished_or_missing_run_is_a_clear_error(
     (done / "run.json").write_text(json.dumps(run))
     assert main(["pack", "--resume", "--out", str(done)]) == 2
     assert "object library objectlib-1" in capsys.readouterr().err
+
+
+def test_a_run_recorded_before_the_scan_margin_resumes_without_it(tmp_path: Path) -> None:
+    import argparse
+
+    from sdfpack.resume import resumed_args
+    from sdfpack.twin_setup import nudge_params
+
+    run_dir = tmp_path / "old"
+    assert main(["pack", "--max-objects", "2", "--out", str(run_dir)]) == 0
+    _crash_after(run_dir, 1)
+    run = json.loads((run_dir / "run.json").read_text())
+    run["nudge"] = {"enabled": True}  # what runs before the scan margin recorded
+    (run_dir / "run.json").write_text(json.dumps(run))
+    args = resumed_args(argparse.Namespace(out=run_dir, resume=True))
+    assert nudge_params(args).enabled and nudge_params(args).cell_margin == 0.0
+    run["nudge"] = {"enabled": True, "scan_margin": 0.002}
+    (run_dir / "run.json").write_text(json.dumps(run))
+    assert nudge_params(resumed_args(argparse.Namespace(out=run_dir))).cell_margin == 0.002

@@ -64,19 +64,21 @@ BOXES = [  # (x0, y0, x1, y1, top) in the container frame [m]; edges off the 1 c
 ]
 
 
-def _analytic(container: ContainerSpec) -> np.ndarray:
+def _analytic(container: ContainerSpec, boxes=BOXES, margin: float = 0.0) -> np.ndarray:
+    """Each cell's highest box top over the cell (with ``margin``: over the cell shrunk by
+    the margin on every side)."""
     heights = np.zeros(container.grid_shape)
     edges = np.arange(container.nx + 1) * container.cell_xy
-    for x0, y0, x1, y1, top in BOXES:
-        xs = (edges[1:] > x0 + 1e-9) & (edges[:-1] < x1 - 1e-9)
-        ys = (edges[1:] > y0 + 1e-9) & (edges[:-1] < y1 - 1e-9)
+    for x0, y0, x1, y1, top in boxes:
+        xs = (edges[1:] - margin > x0 + 1e-9) & (edges[:-1] + margin < x1 - 1e-9)
+        ys = (edges[1:] - margin > y0 + 1e-9) & (edges[:-1] + margin < y1 - 1e-9)
         heights[np.ix_(xs, ys)] = np.maximum(heights[np.ix_(xs, ys)], top)
     return heights
 
 
-def _scan_boxes(boxes: list[tuple[float, float, float, float, float]]):
+def _scan_boxes(boxes: list[tuple[float, float, float, float, float]], margin: float = 0.0):
     """Renders the cell with these boxes (x0, y0, x1, y1, top) in the container, arm out of
-    view, and returns the scan."""
+    view, and returns the scan (heightmap with ``margin`` as its cell margin)."""
     cell = build_cell(CONTAINER)
     origin = cell.T_world_container[:3, 3]
     for k, (x0, y0, x1, y1, top) in enumerate(boxes):
@@ -91,7 +93,9 @@ def _scan_boxes(boxes: list[tuple[float, float, float, float, float]]):
     data.qpos[0] = np.pi / 2  # arm out of view
     mujoco.mj_forward(model, data)
     with ScanCamera(cell, model) as camera:
-        return camera.scan(data)
+        if margin == 0.0:
+            return camera.scan(data)
+        return camera.frame(data).heightmap(CONTAINER, cell_margin=margin)
 
 
 def test_rendered_scan_matches_the_analytic_heightmap() -> None:
@@ -103,6 +107,37 @@ def test_rendered_scan_matches_the_analytic_heightmap() -> None:
     # Cells the camera cannot see are filled conservatively: never lower than the truth.
     hidden = ~result.observed
     assert (result.heightmap[hidden] >= _analytic(CONTAINER)[hidden] - 1e-6).all()
+
+
+def test_cell_margin_drops_edges_that_barely_reach_into_a_cell() -> None:
+    """With a 2.5 mm cell margin (what the twin scans with, its nudge keeping the gap), a
+    box reaching 1.5 mm into a cell leaves it at the floor; one reaching 4 mm raises it."""
+    margin = 0.0025
+    # Off-grid edges on the sides facing the camera (above the centre): the floor beyond
+    # them is in view (beyond the far sides it hides, and hidden cells take the visibility
+    # bound as without a margin).
+    boxes = [(0.040, 0.160, 0.1015, 0.200, 0.08),  # 1.5 mm into x cell 10
+             (0.196, 0.050, 0.250, 0.090, 0.05)]  # 4 mm into x cell 19
+    plain, trimmed = _scan_boxes(boxes), _scan_boxes(boxes, margin)
+    raised, raised_plain = trimmed.heightmap > 0.04, plain.heightmap > 0.04
+    assert raised[4:10, 18].all() and not raised[10:, 18].any()  # cell 10 stays floor
+    assert raised_plain[4:11, 18].all() and not raised_plain[11:, 18].any()
+    for heights in (raised, raised_plain):  # cell 19 rises either way
+        assert heights[19:25, 7].all() and not heights[:19, 7].any()
+    np.testing.assert_array_equal(trimmed.observed, plain.observed)
+    # On the scene above: within one z cell of the heightmap of that convention on >= 95 %
+    # of the cells (a box reaching just past the margin may show only its side wall in the
+    # cell, seen at a grazing angle: lower than its top), never above the plain truth.
+    result = _scan_boxes(BOXES, margin)
+    error = np.abs(result.heightmap - _analytic(CONTAINER, BOXES, margin))
+    assert (error <= CONTAINER.cell_z).mean() >= 0.95
+    seen = result.observed
+    assert (result.heightmap[seen] <= _analytic(CONTAINER)[seen] + CONTAINER.cell_z).all()
+    camera = CameraSpec()
+    depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)
+    with pytest.raises(InvalidInputError, match="cell_margin"):
+        heightmap_from_depth(depth, camera.intrinsics(), _looking_down(0.9), CONTAINER,
+                             cell_margin=0.004)
 
 
 def test_occlusion_shadow_is_bounded_by_the_occluding_rays() -> None:

@@ -46,6 +46,11 @@ class NudgeParams:
         level_step: the object's underside is split into height levels this thick [m]; a
             level keeps clear of the scene points above it (a bowl's rim may overhang a low
             box).
+        scan_margin: the planner's scan heightmap ignores edges reaching less than this [m]
+            into a cell (``planner.scan.heightmap_from_depth``'s ``cell_margin``): a settled
+            object a few millimetres off the grid then does not claim a whole extra row of
+            cells, and the nudge, which sees every point, keeps the gap to it. At most
+            ``max_shift``; 0 when the nudge is off.
     """
 
     enabled: bool = True
@@ -57,9 +62,11 @@ class NudgeParams:
     min_gap: float = 0.0
     support_band: float = 0.002
     level_step: float = 0.01
+    scan_margin: float = 0.0025
 
     def __post_init__(self) -> None:
-        for name in ("cell", "step", "max_shift", "target_gap", "support_band", "level_step"):
+        for name in ("cell", "step", "max_shift", "target_gap", "support_band", "level_step",
+                     "scan_margin"):
             value = getattr(self, name)
             positive = name in ("cell", "step", "level_step")
             if not (math.isfinite(value) and value >= 0) or (positive and value == 0):
@@ -69,9 +76,18 @@ class NudgeParams:
         if not isinstance(self.max_cells, int) or self.max_cells < 8:
             raise InvalidInputError(f"nudge max_cells must be an integer >= 8, got "
                                     f"{self.max_cells!r}")
+        if self.scan_margin > self.max_shift:
+            raise InvalidInputError(f"nudge scan_margin {self.scan_margin} must not exceed "
+                                    f"max_shift {self.max_shift}: the nudge could not clear "
+                                    f"what the scan leaves out")
         if not math.isfinite(self.min_gap) or self.min_gap > self.target_gap:
             raise InvalidInputError(f"nudge min_gap {self.min_gap} must not exceed "
                                     f"target_gap {self.target_gap}")
+
+    @property
+    def cell_margin(self) -> float:
+        """The scan heightmap's cell margin [m]: ``scan_margin`` when nudging, else 0."""
+        return self.scan_margin if self.enabled else 0.0
 
     @property
     def reach(self) -> float:

@@ -153,7 +153,8 @@ class PhysicsExecutor(Settling):
             frame = self.camera.frame(self.data)
             points = frame.points(self.cell.container)
             self.nudger.observe(points)
-            return frame.heightmap(self.cell.container, points)
+            return frame.heightmap(self.cell.container, points,
+                                   cell_margin=self.nudger.params.cell_margin)
 
     def _nudged(self, index: int, placement: Placement) -> Placement | None:
         """``placement`` centred in the scanned free space (:mod:`twin.nudge`), or None when
