@@ -91,6 +91,8 @@ class PhysicsExecutor(Settling):
                             [1, 0, 0, 0], visual=obj.visual, rgba=(*obj.color_rgb, 1.0))
             self.bodies.append(body)
         self.objects = list(objects)
+        self.hull_points = [np.concatenate([np.asarray(h.vertices) for h in obj.hulls])
+                            for obj in objects]  # per object, in its own frame [m]
         self._after_objects(self.cell)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)

@@ -39,6 +39,7 @@ class Picking:
     data: mujoco.MjData
     bodies: list[str]
     objects: list[ObjectModel]
+    hull_points: list[np.ndarray]
     ik: ArmIK
     arm: ArmController
     suction: Suction
@@ -86,7 +87,7 @@ class Picking:
     def _top_world(self, index: int) -> float:
         """World height [m] of the highest point of object ``index``'s hulls."""
         body = self.data.body(self.bodies[index])
-        points = np.concatenate([np.asarray(h.vertices) for h in self.objects[index].hulls])
+        points = self.hull_points[index]
         return float((points @ body.xmat.reshape(3, 3).T + body.xpos)[:, 2].max())
 
     def _lift_target(self, index: int, grasp: np.ndarray) -> np.ndarray:

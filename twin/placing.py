@@ -36,6 +36,7 @@ class Placing:
     robot: RobotParams
     cell: Cell
     objects: list[ObjectModel]
+    hull_points: list[np.ndarray]
     _heightmap: np.ndarray | None
     _held_radii: dict[str, float]
 
@@ -68,8 +69,8 @@ class Placing:
         """How far [m] object ``index`` reaches sideways from its suction point."""
         name = self.objects[index].name
         if name not in self._held_radii:
-            points = np.concatenate([np.asarray(h.vertices) for h in self.objects[index].hulls])
-            offset = points[:, :2] - np.asarray(self.objects[index].suction_point)[:2]
+            suction = np.asarray(self.objects[index].suction_point)
+            offset = self.hull_points[index][:, :2] - suction[:2]
             self._held_radii[name] = float(np.hypot(offset[:, 0], offset[:, 1]).max())
         return self._held_radii[name]
 
