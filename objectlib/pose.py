@@ -7,7 +7,8 @@ projects into), scored by what a packing robot needs::
 
 * probability: trimesh's quasi-static probability of landing on that facet.
 * suction: ``exp(-d / (size / 4))`` for a reachable flat suction spot at xy distance ``d``
-  from the centre of mass, :data:`NO_SPOT_FACTOR` without one (see :func:`_flat_spot`): a
+  from the centre of mass, :data:`NO_SPOT_FACTOR` without one (see
+  :func:`objectlib.suction_spot._flat_spot`): a
   robot that cannot pick the object cannot pack it, so any pickable pose wins (an espresso
   cup whose floor is as narrow as the suction cup rests upside down, on its flat bottom).
 * opening: ``exp(-trapped / TRAPPED_SCALE)`` with ``trapped`` the cavity volume under the
@@ -31,6 +32,10 @@ poses are kept unless another is clearly better). Poses that do not fit the cont
 skipped; a new pose is turned about z so its footprint rectangle is axis-aligned. An object
 whose chosen pose rises less than :data:`ROLL_RISE` rolls (a ball, most fruit, a can on its
 side): the packer is told through :attr:`Pose.rolls`.
+
+This module holds the scoring, the steadiness test (:func:`tilt_rise`) and
+:func:`choose_pose`; the candidate poses come from :mod:`objectlib.stable_poses`, the top
+height grid and the flat suction spot search from :mod:`objectlib.suction_spot`.
 """
 
 from __future__ import annotations
@@ -40,21 +45,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from objectlib.stable_poses import _normalize, _rotations
+from objectlib.suction_spot import _flat_spot, _top_grid, _TopGrid, top_heights
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
-from planner.meshgen import TriangleMesh, rotation_z
-from planner.rasterize import ray_heights  # the planner's vectorised ray caster
-
-FLAT_TOLERANCE = 0.002
-"""Largest height spread [m] over the suction disc that still counts as flat."""
-
-REACH_TOLERANCE = 0.005
-"""How far [m] the surface may rise above the suction spot within the suction cup's radius
-(the bellows give that much; a wall within the cup's reach blocks it)."""
-
-REACH_MARGIN = 0.004
-"""Room [m] the suction cup needs beyond its radius to come down into a cavity: the arm's
-tracking error and the collision hulls, which bulge a few millimetres into a cavity."""
+from planner.meshgen import TriangleMesh
 
 NO_SPOT_FACTOR = 1e-6
 """Score factor of a pose without a reachable flat suction spot (see the module docstring)."""
@@ -84,8 +79,6 @@ steady (YCB: the soup can standing rises 4.1 mm, boxes lying flat 5-13 mm, balls
 ROLL_RISE = 0.0005
 """An object whose chosen pose rises less than this [m] under :data:`TILT_ANGLE` rolls."""
 
-_MAX_POSES = 8
-_UP_COS = math.cos(math.radians(3.0))
 _TILT_DIRECTIONS = 16
 
 
@@ -130,54 +123,6 @@ class _Candidate:
     tilt_rise: float
 
 
-def top_heights(mesh: TriangleMesh, xy: np.ndarray) -> np.ndarray:
-    """Highest surface z [m] above each ``xy`` point (``-inf`` where no triangle is hit)."""
-    tri = mesh.vertices[mesh.faces]
-    normal_z = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2]
-    tri = tri[normal_z > 0]  # outward-oriented: only upward faces can be the top
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
-    keep = np.abs(det) > 1e-14
-    a, b, c, det = a[keep], b[keep], c[keep], det[keep]
-    out = np.full(len(xy), -np.inf)
-    step = max(1, 2_000_000 // max(1, len(a)))
-    for start in range(0, len(xy), step):
-        p = xy[start:start + step, None, :]
-        dx, dy = p[..., 0] - a[:, 0], p[..., 1] - a[:, 1]
-        u = (dx * (c[:, 1] - a[:, 1]) - dy * (c[:, 0] - a[:, 0])) / det
-        v = (dy * (b[:, 0] - a[:, 0]) - dx * (b[:, 1] - a[:, 1])) / det
-        inside = (u >= -1e-9) & (v >= -1e-9) & (u + v <= 1 + 1e-9)
-        z = a[:, 2] + u * (b[:, 2] - a[:, 2]) + v * (c[:, 2] - a[:, 2])
-        out[start:start + step] = np.where(inside, z, -np.inf).max(axis=1)
-    return out
-
-
-@dataclass(frozen=True)
-class _TopGrid:
-    """Top and bottom heights of a posed mesh on a fine xy grid (``-inf``/``+inf`` off it)."""
-
-    top: np.ndarray
-    bottom: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    step: float
-
-    def heights_of(self, mesh: TriangleMesh) -> tuple[np.ndarray, np.ndarray]:
-        """Top and bottom heights of another mesh (same frame) on this grid."""
-        lo = np.array([self.x[0, 0], self.y[0, 0], 0.0]) - [self.step / 2, self.step / 2, 0.0]
-        return ray_heights(mesh.vertices - lo, mesh.faces, self.top.shape, self.step)
-
-
-def _top_grid(mesh: TriangleMesh, radius: float) -> _TopGrid:
-    lo, hi = mesh.bounds
-    step = max(radius / 2.0, float((hi - lo)[:2].max()) / 80.0)
-    size = (max(1, math.ceil((hi[0] - lo[0]) / step)), max(1, math.ceil((hi[1] - lo[1]) / step)))
-    top, bottom = ray_heights(mesh.vertices - [lo[0], lo[1], 0.0], mesh.faces, size, step)
-    x, y = np.meshgrid(lo[0] + (np.arange(size[0]) + 0.5) * step,
-                       lo[1] + (np.arange(size[1]) + 0.5) * step, indexing="ij")
-    return _TopGrid(top, bottom, x, y, step)
-
-
 def _trapped(mesh: TriangleMesh, grid: _TopGrid) -> float:
     """Cavity volume under the mesh closed off by its convex hull, over the bounding box."""
     from objectlib.hulls import convex_hull
@@ -189,40 +134,6 @@ def _trapped(mesh: TriangleMesh, grid: _TopGrid) -> float:
     both = np.isfinite(grid.bottom) & np.isfinite(hull_bottom)
     gap = np.clip(grid.bottom[both] - hull_bottom[both], 0.0, None)
     return float(gap.sum()) * grid.step**2 / float(np.prod(np.maximum(mesh.extents, 1e-9)))
-
-
-def _disc(radius: float, step: float) -> np.ndarray:
-    k = max(1, round(radius / step))
-    ii, jj = np.mgrid[-k:k + 1, -k:k + 1]
-    return ii**2 + jj**2 <= k * k + 0.5
-
-
-def _flat_spot(mesh: TriangleMesh, grid: _TopGrid, radius: float, tool_radius: float
-               ) -> tuple[np.ndarray, float] | None:
-    """The reachable flat top spot nearest the centre of mass, as (point, xy distance).
-
-    A spot is flat if the top surface varies by at most :data:`FLAT_TOLERANCE` over the
-    suction disc of ``radius`` [m], and reachable if nothing within ``tool_radius`` [m] (the
-    suction cup) plus :data:`REACH_MARGIN` rises more than :data:`REACH_TOLERANCE` above it,
-    so the cup can come straight down onto it, also into an open bowl or mug wide enough.
-    """
-    from scipy import ndimage
-
-    heights = grid.top
-    covered = np.isfinite(heights)
-    filled = np.where(covered, heights, -1e3)
-    disc = _disc(radius, grid.step)
-    spread = ndimage.maximum_filter(filled, footprint=disc, mode="constant", cval=-1e3) - \
-        ndimage.minimum_filter(filled, footprint=disc, mode="constant", cval=-1e3)
-    reach = _disc(max(tool_radius + REACH_MARGIN, radius), grid.step)
-    above = ndimage.maximum_filter(filled, footprint=reach, mode="constant", cval=-1e3) - filled
-    ok = covered & (spread <= FLAT_TOLERANCE) & (above <= REACH_TOLERANCE)
-    if not ok.any():
-        return None
-    com = mesh.centroid
-    dist = np.hypot(grid.x - com[0], grid.y - com[1])
-    best = np.unravel_index(np.argmin(np.where(ok, dist, np.inf)), dist.shape)
-    return np.array([grid.x[best], grid.y[best], heights[best]]), float(dist[best])
 
 
 def tilt_rise(mesh: TriangleMesh, angle: float = TILT_ANGLE) -> float:
@@ -250,52 +161,11 @@ def tilt_rise(mesh: TriangleMesh, angle: float = TILT_ANGLE) -> float:
     return min(rises)
 
 
-def _normalize(mesh: TriangleMesh, rotation: np.ndarray) -> tuple[TriangleMesh, np.ndarray]:
-    v = mesh.vertices @ rotation.T
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
-    transform = np.eye(4)
-    transform[:3, :3], transform[:3, 3] = rotation, shift
-    return mesh.transformed(rotation, shift), transform
-
-
-def _yaw_aligned(mesh: TriangleMesh, rotation: np.ndarray) -> np.ndarray:
-    """``rotation`` followed by the turn about z that axis-aligns the footprint rectangle."""
-    import trimesh
-
-    xy = (mesh.vertices @ rotation.T)[:, :2]
-    try:
-        frame, _ = trimesh.bounds.oriented_bounds_2D(xy)
-    except Exception:  # degenerate footprint: keep the yaw
-        return rotation
-    theta = math.atan2(frame[1, 0], frame[0, 0])
-    return rotation_z(theta) @ rotation
-
-
 def _fits(mesh: TriangleMesh, container: ContainerSpec) -> bool:
     ext = mesh.extents
     cells = sorted(math.ceil(e / container.cell_xy - 1e-6) for e in ext[:2])
     room = sorted((container.nx, container.ny))
     return ext[2] <= container.height + 1e-9 and cells[0] <= room[0] and cells[1] <= room[1]
-
-
-def _rotations(mesh: TriangleMesh, upright: object) -> list[tuple[np.ndarray, float, bool]]:
-    """(rotation, probability, is the file's orientation) of each candidate pose."""
-    import trimesh
-
-    if upright is not None:
-        rotation = np.eye(3) if isinstance(upright, str) else np.asarray(upright, np.float64)
-        return [(rotation, 1.0, True)]
-    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-    poses, probs = trimesh.poses.compute_stable_poses(tm, n_samples=1)
-    out: list[tuple[np.ndarray, float, bool]] = []
-    for i in np.argsort(-np.asarray(probs))[:_MAX_POSES]:
-        rot = np.asarray(poses[i])[:3, :3]
-        if rot[2] @ np.array([0.0, 0.0, 1.0]) >= _UP_COS:
-            out.insert(0, (np.eye(3), float(probs[i]), True))
-        else:
-            out.append((_yaw_aligned(mesh, rot), float(probs[i]), False))
-    return out or [(np.eye(3), 1.0, True)]
 
 
 def _measure(mesh: TriangleMesh, rotation: np.ndarray, probability: float, from_file: bool,

@@ -18,8 +18,9 @@ import numpy as np
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError, UnknownNameError
-from planner.meshgen import TriangleMesh, box, extrude, regular_polygon, revolve, spheroid
+from planner.meshgen import TriangleMesh, box, extrude, regular_polygon
 from planner.rasterize import shape_from_mesh
+from planner.revolution import revolve, spheroid
 from planner.shapes import DEFAULT_YAWS, ObjectShape
 
 SEGMENTS = 40

@@ -10,18 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.errors import InvalidInputError
-from planner.meshgen import (
-    TriangleMesh,
-    box,
-    cylinder,
-    extrude,
-    polygon_area,
-    regular_polygon,
-    revolve,
-    rotation_z,
-    spheroid,
-    triangulate_polygon,
-)
+from planner.meshgen import TriangleMesh, box, extrude, regular_polygon, rotation_z
+from planner.polygons import polygon_area, triangulate_polygon
+from planner.revolution import cylinder, revolve, spheroid
 
 L_SHAPE = np.array([(0, 0), (0.10, 0), (0.10, 0.03), (0.03, 0.03), (0.03, 0.10), (0, 0.10)])
 

@@ -8,10 +8,11 @@ from test_physics import ConvexObject
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
-from planner.meshgen import box, revolve
+from planner.meshgen import box
 from planner.packer import Proposal
 from planner.placement import make_placement
 from planner.rasterize import shape_from_mesh
+from planner.revolution import revolve
 from twin.nudge import NudgeParams, footprint, nudge
 from twin.physics import PhysicsExecutor
 

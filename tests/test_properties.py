@@ -15,9 +15,9 @@ from planner.container import ContainerSpec
 from planner.episode import run_episode
 from planner.feasibility import StabilityParams, apply_placement, feasibility_map
 from planner.meshgen import box as mesh_box
-from planner.meshgen import cylinder as mesh_cylinder
 from planner.packer import ORDERS, PackerConfig
 from planner.rasterize import shape_from_mesh
+from planner.revolution import cylinder as mesh_cylinder
 
 SMALL = ContainerSpec(0.12, 0.10, 0.10)  # 12 x 10 cells, 50 z voxels
 EPS = 1e-6

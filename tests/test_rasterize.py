@@ -10,8 +10,9 @@ import pytest
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError, ObjectTooLargeError
-from planner.meshgen import TriangleMesh, box, extrude, revolve, rotation_z, spheroid
+from planner.meshgen import TriangleMesh, box, extrude, rotation_z
 from planner.rasterize import shape_from_mesh
+from planner.revolution import revolve, spheroid
 from planner.shapes import DEFAULT_YAWS, ObjectShape
 
 CONTAINER = ContainerSpec()

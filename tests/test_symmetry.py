@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from planner.catalog import builtin_catalog
-from planner.meshgen import box, spheroid
+from planner.meshgen import box
+from planner.revolution import spheroid
 from twin.realisation import measure_realisation
 from twin.symmetry import ball_centre, revolution_axis, surface_samples
 
