@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     from sdfpack.objects_cli import add_objects_arguments
     from sdfpack.pack import add_pack_arguments
     from sdfpack.record import add_record_arguments
-    from web.app import add_view_arguments
+    from web.view import add_view_arguments
 
     parser = argparse.ArgumentParser(prog="sdfpack", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -54,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             return run_objects(args, console)
         if args.command == "view":
-            from web.app import run_view
+            from web.view import run_view
 
             return run_view(args, console)
         from sdfpack.bench import run_bench

@@ -26,8 +26,9 @@ from browser import open_page
 from rich.console import Console
 
 from twin.runlog import RunDirError, read_run
-from web.app import ReplayApp, add_view_arguments, run_view
-from web.panels import CHOSEN_RGB, INFEASIBLE_RGB, heatmap_rgb
+from web.app import ReplayApp
+from web.images import CHOSEN_RGB, INFEASIBLE_RGB, heatmap_rgb
+from web.view import add_view_arguments, run_view
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -251,7 +252,8 @@ def test_browser_sliders_drive_the_server(app: ReplayApp, tmp_path: Path) -> Non
 
 
 def test_buffer_thumbnails_and_drift_curve(run_dir: Path) -> None:
-    from web.panels import metric_curves, thumbnail_rgb
+    from web.images import thumbnail_rgb
+    from web.panels import metric_curves
 
     run = read_run(run_dir)
     step = run.steps[0]

@@ -1,22 +1,18 @@
 """The replay viewer: one viser server showing a run directory step by step.
 
 ``ReplayApp`` owns the server, the selected step / z-slice / term and the play thread;
-``web.scene`` draws and ``web.panels`` holds the widgets. ``run_view`` is the body of the
-``sdfpack view RUN_DIR`` subcommand.
+``web.scene`` draws and ``web.panels`` holds the widgets; ``web.view`` serves it from the
+command line.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import threading
-import time
 from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
 import viser
-from rich.console import Console
 
 from twin.runlog import RunData, RunDirError, read_run
 from web.panels import (
@@ -282,36 +278,3 @@ class ReplayApp:
                 self.timeline.set_playing(False)
                 continue
             self.select_step(self.selected_step + 1)
-
-
-def add_view_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``sdfpack view``."""
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by pack")
-    parser.add_argument("--port", type=int, default=8080, help="TCP port (0: any free port)")
-    parser.add_argument("--host", default="127.0.0.1",
-                        help="address to bind (default loopback only)")
-    parser.add_argument("--compare", metavar="RUN_DIR",
-                        help="second run directory shown beside the first")
-
-
-def run_view(args: argparse.Namespace, console: Console) -> int:
-    """Serves the viewer until Ctrl-C; returns the exit status (2 for a bad run directory)."""
-    try:
-        app = ReplayApp(args.run_dir, host=args.host, port=args.port,
-                        compare=getattr(args, "compare", None))
-        app.start()
-    except RunDirError as exc:
-        print(f"sdfpack view: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"sdfpack view: error: cannot serve on {args.host}:{args.port}: {exc}",
-              file=sys.stderr)
-        return 2
-    try:
-        console.print(f"Viewer of [bold]{app.run_dir}[/] at [bold]{app.url}[/] (Ctrl-C to stop)")
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        app.stop()

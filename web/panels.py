@@ -1,7 +1,9 @@
 """GUI panels of the replay viewer: timeline, TSDF slice, candidate scores, buffer, metrics.
 
 Each panel builds its widgets once inside a folder and exposes ``update`` methods; what a
-widget does is injected as a callback (the app owns the state), as mjviser does.
+widget does is injected as a callback (the app owns the state), as mjviser does. The images
+they show are drawn by ``web.images``; ``metric_curves`` and ``run_terms`` read what the
+panels plot from a run's records.
 """
 
 from __future__ import annotations
@@ -13,63 +15,9 @@ import viser
 import viser.uplot
 
 from twin.runlog import RunData
+from web.images import heatmap_rgb, thumbnail_rgb, tsdf_slice_rgb
 
-INFEASIBLE_RGB = np.array([70, 70, 70], dtype=np.uint8)
-CHOSEN_RGB = np.array([255, 40, 40], dtype=np.uint8)
-_VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98],
-                     [253, 231, 37]], dtype=np.float64)
 TOTAL = "total"
-
-
-def _colormap(t: np.ndarray, anchors: np.ndarray) -> np.ndarray:
-    """Maps ``t`` in [0, 1] through piecewise-linear colour anchors to uint8 RGB."""
-    x = np.clip(t, 0.0, 1.0) * (len(anchors) - 1)
-    lo = np.minimum(np.floor(x).astype(int), len(anchors) - 2)
-    f = (x - lo)[..., None]
-    return (anchors[lo] * (1 - f) + anchors[lo + 1] * f).astype(np.uint8)
-
-
-def tsdf_slice_rgb(tsdf: np.ndarray, k: int, truncation: float, scale: int = 4) -> np.ndarray:
-    """RGB image of TSDF slice ``k``: red occupied (< 0), white surface, blue free (> 0)."""
-    anchors = np.array([[180, 20, 30], [255, 255, 255], [30, 80, 200]], dtype=np.float64)
-    t = (tsdf[:, :, k] / max(truncation, 1e-6) + 1.0) / 2.0
-    rgb = np.ascontiguousarray(_colormap(t, anchors)[:, ::-1].transpose(1, 0, 2))
-    return np.repeat(np.repeat(rgb, scale, axis=0), scale, axis=1)
-
-
-def _outline(tile: np.ndarray, x0: int, y0: int, size: int) -> None:
-    """Draws a one-cell-wide ring around the ``size`` x ``size`` pixel cell at ``(x0, y0)``."""
-    inner = tile[x0: x0 + size, y0: y0 + size].copy()
-    tile[max(x0 - size, 0): x0 + 2 * size, max(y0 - size, 0): y0 + 2 * size] = CHOSEN_RGB
-    tile[x0: x0 + size, y0: y0 + size] = inner
-
-
-def heatmap_rgb(maps: Sequence[np.ndarray], grid: tuple[int, int], chosen: Sequence[tuple | None],
-                vrange: tuple[float, float], scale: int = 4) -> np.ndarray:
-    """Cost maps over footprint positions ``[X', Y']`` tiled left to right as one RGB image.
-
-    Args:
-        maps: one map per yaw; inf or NaN marks an infeasible position.
-        grid: ``(nx, ny)`` container cells; each tile is padded to this size.
-        chosen: per map, the ``(ix, iy)`` to outline, or None.
-        vrange: values mapped to the low and high ends of the colour map.
-        scale: pixels per cell.
-    """
-    nx, ny = grid
-    lo, hi = vrange
-    tiles = []
-    for values, mark in zip(maps, chosen, strict=True):
-        tile = np.zeros((nx, ny, 3), dtype=np.uint8) + 255
-        finite = np.isfinite(values)
-        t = (np.where(finite, values, lo) - lo) / (hi - lo if hi > lo else 1.0)
-        rgb = np.where(finite[..., None], _colormap(t, _VIRIDIS), INFEASIBLE_RGB)
-        tile[: values.shape[0], : values.shape[1]] = rgb
-        tile = np.repeat(np.repeat(tile, scale, axis=0), scale, axis=1)
-        if mark is not None:
-            _outline(tile, mark[0] * scale, mark[1] * scale, scale)
-        tiles.append(np.ascontiguousarray(tile[:, ::-1].transpose(1, 0, 2)))
-        tiles.append(np.full((ny * scale, 2, 3), 255, dtype=np.uint8))
-    return np.concatenate(tiles[:-1], axis=1) if tiles else np.full((8, 8, 3), 255, np.uint8)
 
 
 class TimelinePanel:
@@ -200,34 +148,6 @@ def _term_map(arrays: dict[str, np.ndarray], prefix: str, key: str) -> np.ndarra
     if cost is None or values is None:
         return None
     return np.where(np.isfinite(cost), values, np.inf)
-
-
-def thumbnail_rgb(name: str, info: dict, size: int = 64) -> np.ndarray:
-    """Top view of an object: its top heightmap shaded in its colour, ``uint8[size, size, 3]``."""
-    from planner.container import ContainerSpec
-    from planner.meshgen import TriangleMesh
-    from planner.rasterize import shape_from_mesh
-    from web.scene import object_mesh, object_rgb
-
-    vertices, faces = object_mesh(name, info)
-    extent = float(np.max(np.ptp(vertices, axis=0)))
-    cell = max(extent, 0.01) / 24
-    grid = ContainerSpec(width=cell * 32, depth=cell * 32, height=cell * 32 * 5,
-                         cell_xy=cell, cell_z=cell / 5)
-    try:
-        top = shape_from_mesh(TriangleMesh(vertices, faces), name, grid, yaws=(0.0,))
-        o = top.orientations[0]
-        shade = np.where(o.mask, 0.45 + 0.55 * o.top / max(o.height, 1e-9), np.nan)
-    except Exception:  # a mesh the rasteriser refuses: show its colour only
-        shade = np.ones((8, 8))
-    tile = np.full((32, 32), np.nan)
-    w, d = min(shade.shape[0], 32), min(shade.shape[1], 32)
-    x0, y0 = (32 - w) // 2, (32 - d) // 2
-    tile[x0:x0 + w, y0:y0 + d] = shade[:w, :d]
-    rgb = np.asarray(object_rgb(info), dtype=float)
-    image = np.where(np.isnan(tile)[..., None], 255.0, tile[..., None] * rgb[None, None])
-    image = np.rot90(image)  # x to the right, y up, as seen from above
-    return np.kron(image, np.ones((size // 32, size // 32, 1))).astype(np.uint8)
 
 
 class BufferPanel:
