@@ -8,7 +8,7 @@ projects into), scored by what a packing robot needs::
 * probability: trimesh's quasi-static probability of landing on that facet.
 * suction: ``exp(-d / (size / 4))`` for a reachable flat suction spot at xy distance ``d``
   from the centre of mass, :data:`NO_SPOT_FACTOR` without one (see
-  :func:`objectlib.suction_spot._flat_spot`): a
+  :func:`objectlib.suction_spot.flat_spot`): a
   robot that cannot pick the object cannot pack it, so any pickable pose wins (an espresso
   cup whose floor is as narrow as the suction cup rests upside down, on its flat bottom).
 * opening: ``exp(-trapped / TRAPPED_SCALE)`` with ``trapped`` the cavity volume under the
@@ -45,8 +45,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from objectlib.stable_poses import _normalize, _rotations
-from objectlib.suction_spot import _flat_spot, _top_grid, _TopGrid, top_heights
+from objectlib.stable_poses import normalized, upright_rotations
+from objectlib.suction_spot import TopGrid, flat_spot, top_grid, top_heights
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh
@@ -123,7 +123,7 @@ class _Candidate:
     tilt_rise: float
 
 
-def _trapped(mesh: TriangleMesh, grid: _TopGrid) -> float:
+def _trapped(mesh: TriangleMesh, grid: TopGrid) -> float:
     """Cavity volume under the mesh closed off by its convex hull, over the bounding box."""
     from objectlib.hulls import convex_hull
 
@@ -170,11 +170,11 @@ def _fits(mesh: TriangleMesh, container: ContainerSpec) -> bool:
 
 def _measure(mesh: TriangleMesh, rotation: np.ndarray, probability: float, from_file: bool,
              radius: float, tool_radius: float) -> _Candidate:
-    posed, transform = _normalize(mesh, rotation)
-    grid = _top_grid(posed, radius)
+    posed, transform = normalized(mesh, rotation)
+    grid = top_grid(posed, radius)
     under_top = float(np.where(np.isfinite(grid.top), grid.top, 0.0).sum()) * grid.step**2
     return _Candidate(transform, posed, probability, from_file,
-                      _flat_spot(posed, grid, radius, tool_radius), under_top,
+                      flat_spot(posed, grid, radius, tool_radius), under_top,
                       _trapped(posed, grid), tilt_rise(posed))
 
 
@@ -205,7 +205,7 @@ def choose_pose(mesh: TriangleMesh, container: ContainerSpec, upright: object,
         InvalidInputError: the object fits the container in no stable pose.
     """
     measured = [_measure(mesh, rotation, prob, from_file, radius, tool_radius)
-                for rotation, prob, from_file in _rotations(mesh, upright)]
+                for rotation, prob, from_file in upright_rotations(mesh, upright)]
     fitting = [c for c in measured if upright is not None or _fits(c.mesh, container)]
     if not fitting:
         e = min((c.mesh.extents for c in measured), key=lambda x: float(np.prod(x)))

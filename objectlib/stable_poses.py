@@ -1,7 +1,7 @@
 """Candidate stable resting poses of an object, as rotations of its input frame.
 
-Holds :func:`_rotations` (trimesh's most probable stable poses, or the file's own
-orientation), the turn about z that axis-aligns a pose's footprint and :func:`_normalize`,
+Holds :func:`upright_rotations` (trimesh's most probable stable poses, or the file's own
+orientation), the turn about z that axis-aligns a pose's footprint and :func:`normalized`,
 which sets a rotated mesh upright on the floor with its footprint centred at x = y = 0.
 :mod:`objectlib.pose` measures and scores these candidates.
 """
@@ -18,7 +18,9 @@ _MAX_POSES = 8
 _UP_COS = math.cos(math.radians(3.0))
 
 
-def _normalize(mesh: TriangleMesh, rotation: np.ndarray) -> tuple[TriangleMesh, np.ndarray]:
+def normalized(mesh: TriangleMesh, rotation: np.ndarray) -> tuple[TriangleMesh, np.ndarray]:
+    """``mesh`` turned by ``rotation``, then shifted to rest on z = 0 centred in x and y, and
+    the 4x4 transform that does it."""
     v = mesh.vertices @ rotation.T
     lo, hi = v.min(axis=0), v.max(axis=0)
     shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
@@ -40,7 +42,7 @@ def _yaw_aligned(mesh: TriangleMesh, rotation: np.ndarray) -> np.ndarray:
     return rotation_z(theta) @ rotation
 
 
-def _rotations(mesh: TriangleMesh, upright: object) -> list[tuple[np.ndarray, float, bool]]:
+def upright_rotations(mesh: TriangleMesh, upright: object) -> list[tuple[np.ndarray, float, bool]]:
     """(rotation, probability, is the file's orientation) of each candidate pose."""
     import trimesh
 

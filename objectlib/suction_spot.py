@@ -2,7 +2,7 @@
 
 Holds :func:`top_heights` (top surface above given xy points), the fine top/bottom height
 grid of a posed mesh that :mod:`objectlib.pose` measures its candidates on, and the flat
-spot search: the reachable flat top spot nearest the centre of mass (see :func:`_flat_spot`).
+spot search: the reachable flat top spot nearest the centre of mass (see :func:`flat_spot`).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def top_heights(mesh: TriangleMesh, xy: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class _TopGrid:
+class TopGrid:
     """Top and bottom heights of a posed mesh on a fine xy grid (``-inf``/``+inf`` off it)."""
 
     top: np.ndarray
@@ -65,14 +65,16 @@ class _TopGrid:
         return ray_heights(mesh.vertices - lo, mesh.faces, self.top.shape, self.step)
 
 
-def _top_grid(mesh: TriangleMesh, radius: float) -> _TopGrid:
+def top_grid(mesh: TriangleMesh, radius: float) -> TopGrid:
+    """The mesh's top and bottom heights on a grid of half the suction ``radius`` (at most
+    80 cells along its larger horizontal side)."""
     lo, hi = mesh.bounds
     step = max(radius / 2.0, float((hi - lo)[:2].max()) / 80.0)
     size = (max(1, math.ceil((hi[0] - lo[0]) / step)), max(1, math.ceil((hi[1] - lo[1]) / step)))
     top, bottom = ray_heights(mesh.vertices - [lo[0], lo[1], 0.0], mesh.faces, size, step)
     x, y = np.meshgrid(lo[0] + (np.arange(size[0]) + 0.5) * step,
                        lo[1] + (np.arange(size[1]) + 0.5) * step, indexing="ij")
-    return _TopGrid(top, bottom, x, y, step)
+    return TopGrid(top, bottom, x, y, step)
 
 
 def _disc(radius: float, step: float) -> np.ndarray:
@@ -81,7 +83,7 @@ def _disc(radius: float, step: float) -> np.ndarray:
     return ii**2 + jj**2 <= k * k + 0.5
 
 
-def _flat_spot(mesh: TriangleMesh, grid: _TopGrid, radius: float, tool_radius: float
+def flat_spot(mesh: TriangleMesh, grid: TopGrid, radius: float, tool_radius: float
                ) -> tuple[np.ndarray, float] | None:
     """The reachable flat top spot nearest the centre of mass, as (point, xy distance).
 

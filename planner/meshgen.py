@@ -18,7 +18,7 @@ from functools import cached_property
 import numpy as np
 
 from planner.errors import InvalidInputError
-from planner.polygons import _clean_polygon, triangulate_polygon
+from planner.polygons import clean_polygon, triangulate_polygon
 
 _EPS = 1e-12
 
@@ -147,7 +147,9 @@ def rotation_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _positive(value: float, what: str) -> float:
+def positive_length(value: float, what: str) -> float:
+    """``value`` as a float; a one-line error naming ``what`` unless it is a positive,
+    finite number of metres."""
     if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
         raise InvalidInputError(f"{what} must be a positive number of metres, got {value!r}")
     return float(value)
@@ -164,8 +166,8 @@ def extrude(polygon_xy: np.ndarray, height: float, center: bool = True) -> Trian
         height: prism height in [m].
         center: move the polygon's bounding box centre to x = y = 0.
     """
-    h = _positive(height, "extrusion height")
-    p = _clean_polygon(polygon_xy)
+    h = positive_length(height, "extrusion height")
+    p = clean_polygon(polygon_xy)
     if center:
         p = p - (p.min(axis=0) + p.max(axis=0)) / 2.0
     n = len(p)
@@ -187,7 +189,7 @@ def box(width: float, depth: float, height: float, chamfer: float = 0.0) -> Tria
         height: size along z in [m].
         chamfer: leg length of the 45-degree chamfer on the vertical edges in [m] (0: none).
     """
-    w, d = _positive(width, "box width") / 2.0, _positive(depth, "box depth") / 2.0
+    w, d = positive_length(width, "box width") / 2.0, positive_length(depth, "box depth") / 2.0
     if not math.isfinite(chamfer) or chamfer < 0 or chamfer >= min(w, d):
         raise InvalidInputError(
             f"box chamfer must be in [0, {min(w, d):.4f}) m for this box, got {chamfer!r}"
@@ -206,4 +208,4 @@ def regular_polygon(radius: float, sides: int, phase: float = 0.0) -> np.ndarray
     if sides < 3:
         raise InvalidInputError(f"a regular polygon needs at least 3 sides, got {sides}")
     angles = phase + 2.0 * math.pi * np.arange(sides) / sides
-    return _positive(radius, "polygon radius") * np.c_[np.cos(angles), np.sin(angles)]
+    return positive_length(radius, "polygon radius") * np.c_[np.cos(angles), np.sin(angles)]

@@ -35,7 +35,7 @@ def _segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarr
     return on(q1, q2, p1, d1) or on(q1, q2, p2, d2) or on(p1, p2, q1, d3) or on(p1, p2, q2, d4)
 
 
-def _check_simple(points: np.ndarray, closed: bool, what: str) -> None:
+def check_simple(points: np.ndarray, closed: bool, what: str) -> None:
     """Raises unless no two non-adjacent edges of the polyline touch."""
     n = len(points)
     edges = [(i, i + 1) for i in range(n - 1)] + ([(n - 1, 0)] if closed else [])
@@ -54,7 +54,7 @@ def polygon_area(polygon_xy: np.ndarray) -> float:
     return 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
 
 
-def _clean_polygon(polygon_xy: np.ndarray) -> np.ndarray:
+def clean_polygon(polygon_xy: np.ndarray) -> np.ndarray:
     """Validates a simple polygon and returns it counter-clockwise, ``float64[n, 2]``."""
     p = np.asarray(polygon_xy, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
@@ -70,7 +70,7 @@ def _clean_polygon(polygon_xy: np.ndarray) -> np.ndarray:
     area = polygon_area(p)
     if abs(area) < 1e-12:
         raise InvalidInputError("polygon has zero area")
-    _check_simple(p, closed=True, what="polygon")
+    check_simple(p, closed=True, what="polygon")
     return p if area > 0 else p[::-1].copy()
 
 

@@ -14,8 +14,8 @@ import math
 import numpy as np
 
 from planner.errors import InvalidInputError
-from planner.meshgen import TriangleMesh, _positive
-from planner.polygons import _check_simple, polygon_area
+from planner.meshgen import TriangleMesh, positive_length
+from planner.polygons import check_simple, polygon_area
 
 
 def _clean_profile(profile_rz: np.ndarray) -> np.ndarray:
@@ -39,7 +39,7 @@ def _clean_profile(profile_rz: np.ndarray) -> np.ndarray:
     area = polygon_area(p)
     if abs(area) < 1e-12:
         raise InvalidInputError("revolve profile encloses zero area")
-    _check_simple(p, closed=True, what="revolve profile")
+    check_simple(p, closed=True, what="revolve profile")
     return p if area > 0 else p[::-1].copy()
 
 
@@ -87,7 +87,7 @@ def cylinder(radius: float, height: float, segments: int = 48, bevel: float = 0.
         segments: number of angular segments.
         bevel: bevel leg length in [m] (0: sharp edges).
     """
-    r, h = _positive(radius, "cylinder radius"), _positive(height, "cylinder height")
+    r, h = positive_length(radius, "cylinder radius"), positive_length(height, "cylinder height")
     if not math.isfinite(bevel) or bevel < 0 or bevel >= min(r, h / 2):
         raise InvalidInputError(f"cylinder bevel must be in [0, {min(r, h / 2):.4f}) m")
     if bevel == 0:
@@ -109,7 +109,8 @@ def spheroid(radius: float, height: float, segments: int = 40, rings: int = 20,
         rings: number of latitude steps from pole to pole (>= 2).
         flat_base: radius of a flat contact disc cut at the bottom in [m] (0: none).
     """
-    a, c = _positive(radius, "spheroid radius"), _positive(height, "spheroid height") / 2.0
+    a = positive_length(radius, "spheroid radius")
+    c = positive_length(height, "spheroid height") / 2.0
     if rings < 2:
         raise InvalidInputError(f"spheroid needs rings >= 2, got {rings}")
     if not math.isfinite(flat_base) or flat_base < 0 or flat_base >= 0.9 * a:
