@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.scan import fuse_prediction, heightmap_from_depth
-from twin.camera import ScanCamera
-from twin.cell import CameraSpec, build_cell
+from twin.box_scene import SCAN_SCENE, box_heightmap, scan_boxes
+from twin.cell import CameraSpec
 
 CONTAINER = ContainerSpec()
 
@@ -55,47 +54,15 @@ def test_wrong_shapes_are_errors() -> None:
         heightmap_from_depth(np.ones((4, 4)), camera.intrinsics(), 2 * np.eye(4), CONTAINER)
 
 
-BOXES = [  # (x0, y0, x1, y1, top) in the container frame [m]; edges off the 1 cm grid,
-    # tall ones against a wall as packing leaves them (a gap behind a tall box is occluded)
-    (0.000, 0.000, 0.125, 0.083, 0.064),
-    (0.143, 0.000, 0.257, 0.137, 0.151),
-    (0.000, 0.187, 0.088, 0.320, 0.212),
-    (0.201, 0.203, 0.303, 0.296, 0.037),
-]
+BOXES = SCAN_SCENE
 
 
 def _analytic(container: ContainerSpec, boxes=BOXES, margin: float = 0.0) -> np.ndarray:
-    """Each cell's highest box top over the cell (with ``margin``: over the cell shrunk by
-    the margin on every side)."""
-    heights = np.zeros(container.grid_shape)
-    edges = np.arange(container.nx + 1) * container.cell_xy
-    for x0, y0, x1, y1, top in boxes:
-        xs = (edges[1:] - margin > x0 + 1e-9) & (edges[:-1] + margin < x1 - 1e-9)
-        ys = (edges[1:] - margin > y0 + 1e-9) & (edges[:-1] + margin < y1 - 1e-9)
-        heights[np.ix_(xs, ys)] = np.maximum(heights[np.ix_(xs, ys)], top)
-    return heights
+    return box_heightmap(container, boxes, margin)
 
 
-def _scan_boxes(boxes: list[tuple[float, float, float, float, float]], margin: float = 0.0):
-    """Renders the cell with these boxes (x0, y0, x1, y1, top) in the container, arm out of
-    view, and returns the scan (heightmap with ``margin`` as its cell margin)."""
-    cell = build_cell(CONTAINER)
-    origin = cell.T_world_container[:3, 3]
-    for k, (x0, y0, x1, y1, top) in enumerate(boxes):
-        cell.spec.worldbody.add_geom(
-            name=f"box{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[(x1 - x0) / 2, (y1 - y0) / 2, top / 2],
-            pos=[origin[0] + (x0 + x1) / 2, origin[1] + (y0 + y1) / 2, origin[2] + top / 2],
-            rgba=[0.8, 0.3, 0.2, 1])
-    model = cell.spec.compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-    data.qpos[0] = np.pi / 2  # arm out of view
-    mujoco.mj_forward(model, data)
-    with ScanCamera(cell, model) as camera:
-        if margin == 0.0:
-            return camera.scan(data)
-        return camera.frame(data).heightmap(CONTAINER, cell_margin=margin)
+def _scan_boxes(boxes, margin: float = 0.0):
+    return scan_boxes(CONTAINER, boxes, margin)
 
 
 def test_rendered_scan_matches_the_analytic_heightmap() -> None:
