@@ -7,13 +7,12 @@ of the depth camera, the scan with the twin's cell margin (against the truth of 
 convention), and the heightmap the planner got (the margin scan fused with the planner's
 prediction of the hidden cells). Prints the share of cells within one z cell per step.
 
-Status: first runs are not explained yet. Seed 0, 26 steps: plain scan 91.9 % on average,
-4 of 26 steps at >= 98 %. The first placements agree on every cell; the misses start with
-objects against a wall (after step 5: 35 cells where the reference is about 2 cm above the
-scan, along the espresso cup touching the x = 0 wall). The reference rasterises the hulls
-conservatively (a cell holding a hull vertex counts as covered) and the scan drops points
-within 1.5 mm of a wall; either may be the cause, so check this reference before reading
-its numbers as the scan's error.
+Measured (seed 0, 26 steps, reference from the visual meshes the camera renders): plain
+scan 92.3 % of the cells within one z cell (2 mm) on average, 4 of 26 steps at >= 98 %.
+Most misses are cells the camera sees where the scan is 2-20 mm lower than the reference:
+on steep curved surfaces (fruit, balls, lying bottles) the cell's highest point lies between
+two pixels (~1.4 mm apart), so the per-cell maximum of the pixels falls short of it by more
+than 2 mm; then cells hidden behind tall objects, filled conservatively (higher).
 
 Run from the repository root (``MUJOCO_GL=egl``; offline also ``MENAGERIE_ROOT``)::
 
@@ -31,34 +30,36 @@ from rich.table import Table
 from planner.container import ContainerSpec
 from planner.episode import StepRecord, run_episode
 from planner.packer import PackerConfig
-from planner.rasterize import cell_heights
+from planner.rasterize import ray_heights
 from planner.sequences import generate_sequences
 from sdfpack.objects import load_object_set
 from sdfpack.twin_setup import twin_executor, twin_shapes
 
 GOAL = 0.98
+RAY_STEP = 0.0005  # [m] spacing of the reference's vertical rays
 
 
 def settled_heightmap(executor, margin: float = 0.0) -> np.ndarray:
-    """Each cell's highest hull point of the objects in the container (with ``margin``
-    [m]: over the cell shrunk by the margin, sampled on a 0.5 mm raster)."""
+    """Each cell's highest point of the objects in the container (their visual meshes, what
+    the camera renders; the hulls of objects without one), sampled by vertical
+    rays every :data:`RAY_STEP` (finer than the camera's ~1.4 mm pixels, so a sliver of an
+    object narrower than a pixel counts as rarely as in a scan); with ``margin`` [m], only
+    the rays at least that far inside the cell."""
     container: ContainerSpec = executor.cell.container
     inverse = np.linalg.inv(executor.cell.T_world_container)
-    fine = 20 if margin > 0 else 1  # raster cells per planner cell
-    step = container.cell_xy / fine
+    fine = round(container.cell_xy / RAY_STEP)
     size = (container.nx * fine, container.ny * fine)
     top = np.zeros(size)
     for index in executor._placed:
         body = executor.data.body(executor.bodies[index])
         rotation = inverse[:3, :3] @ body.xmat.reshape(3, 3)
         offset = inverse[:3, :3] @ body.xpos + inverse[:3, 3]
-        for hull in executor.objects[index].hulls:
-            v = np.asarray(hull.vertices) @ rotation.T + offset
-            hull_top, _ = cell_heights(v, np.asarray(hull.faces), size, step)
-            top = np.maximum(top, hull_top)
-    if fine == 1:
-        return np.clip(top, 0.0, container.height)
-    band = round(margin / step)
+        obj = executor.objects[index]
+        for mesh in (obj.hulls if obj.visual is None else (obj.visual,)):
+            v = np.asarray(mesh.vertices) @ rotation.T + offset
+            mesh_top, _ = ray_heights(v, np.asarray(mesh.faces), size, RAY_STEP)
+            top = np.maximum(top, mesh_top)
+    band = round(margin / RAY_STEP)
     blocks = top.reshape(container.nx, fine, container.ny, fine)
     inner = blocks[:, band:fine - band, :, band:fine - band].max(axis=(1, 3))
     return np.clip(inner, 0.0, container.height)
