@@ -1,8 +1,9 @@
 """Scan accuracy on settled twin scenes: the scans of a physics episode against the truth.
 
 Runs one ``physics``-mode episode of the built-in objects and, after every step, compares
-three heightmaps with the analytic heightmap of the settled scene (the collision hulls of
-the objects in the container, at their simulated poses, rasterised per cell): the plain scan
+three heightmaps with the analytic heightmap of the settled scene (the visual meshes of the
+objects in the container at their simulated poses, sampled by vertical rays every 0.5 mm,
+highest hit per cell): the plain scan
 of the depth camera, the scan with the twin's cell margin (against the truth of that
 convention), and the heightmap the planner got (the margin scan fused with the planner's
 prediction of the hidden cells). Prints the share of cells within one z cell per step.
