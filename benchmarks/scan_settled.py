@@ -51,7 +51,7 @@ def settled_heightmap(executor, margin: float = 0.0) -> np.ndarray:
     fine = round(container.cell_xy / RAY_STEP)
     size = (container.nx * fine, container.ny * fine)
     top = np.zeros(size)
-    for index in executor._placed:
+    for index in executor.snapshot()["sim_placed"]:  # the objects in the container
         body = executor.data.body(executor.bodies[index])
         rotation = inverse[:3, :3] @ body.xmat.reshape(3, 3)
         offset = inverse[:3, :3] @ body.xpos + inverse[:3, 3]

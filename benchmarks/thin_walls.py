@@ -21,26 +21,17 @@ import numpy as np
 import trimesh
 from rich.console import Console
 from rich.table import Table
-from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial import cKDTree
 
 from objectlib.decompose import DecompositionParams, decompose
 from objectlib.meshio import read_arrays, unit_scale
+from objectlib.quality import outside_distance
 from objectlib.repair import repair
 from planner.meshgen import TriangleMesh
 
 SURFACE_SAMPLES = 1_500_000  # mesh surface samples the hull-to-mesh distance is taken from
 HULL_SAMPLES = 40  # surface samples per hull
 MESH_SAMPLES = 5000  # mesh surface samples tested against the hulls
-
-
-def _outside(points: np.ndarray, hulls: tuple[TriangleMesh, ...]) -> np.ndarray:
-    """How far [m] each point lies outside the union of the convex hulls (0 inside one)."""
-    out = np.full(len(points), np.inf)
-    for h in hulls:
-        planes = ConvexHull(h.vertices).equations
-        out = np.minimum(out, np.maximum((points @ planes[:, :3].T + planes[:, 3]).max(axis=1),
-                                         0.0))
-    return out
 
 
 def _fit(mesh: TriangleMesh, hulls: tuple[TriangleMesh, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -50,7 +41,7 @@ def _fit(mesh: TriangleMesh, hulls: tuple[TriangleMesh, ...]) -> tuple[np.ndarra
     on_hulls = np.concatenate([trimesh.Trimesh(h.vertices, h.faces).sample(HULL_SAMPLES, seed=1)
                                for h in hulls])
     to_mesh, _ = dense.query(on_hulls)
-    return to_mesh * 1000.0, _outside(surface.sample(MESH_SAMPLES, seed=2), hulls) * 1000.0
+    return to_mesh * 1000.0, outside_distance(surface.sample(MESH_SAMPLES, seed=2), hulls) * 1000.0
 
 
 def main() -> None:

@@ -37,6 +37,21 @@ def hull_volume_ratio(mesh: TriangleMesh, hulls: Sequence[TriangleMesh]) -> floa
     return float(sum(h.volume for h in hulls) / mesh.volume)
 
 
+def outside_distance(points: np.ndarray, hulls: Sequence[TriangleMesh]) -> np.ndarray:
+    """How far [m] each ``float[N, 3]`` point lies outside the union of the convex
+    ``hulls`` (0 inside one; the largest plane distance, a lower bound of the Euclidean one
+    near edges and corners)."""
+    from scipy.spatial import ConvexHull
+
+    points = np.asarray(points, dtype=np.float64)
+    out = np.full(len(points), np.inf)
+    for hull in _check_hulls(hulls):
+        planes = ConvexHull(hull.vertices).equations
+        gap = (points @ planes[:, :3].T + planes[:, 3]).max(axis=1)
+        out = np.minimum(out, np.maximum(gap, 0.0))
+    return out
+
+
 def concatenate(meshes: Sequence[TriangleMesh]) -> TriangleMesh:
     """One mesh holding all triangles of ``meshes`` (no boolean union)."""
     meshes = _check_hulls(meshes)

@@ -37,10 +37,13 @@ def _halfspaces(hull: TriangleMesh) -> np.ndarray:
     return ConvexHull(hull.vertices).equations
 
 
-def solid_volume(columns: SolidColumns, hull: TriangleMesh) -> float:
+def solid_volume(columns: SolidColumns, hull: TriangleMesh,
+                 planes: np.ndarray | None = None) -> float:
     """Volume [m^3] of the solid inside the convex ``hull``, from the vertical column
-    segments (exact in z, sampled on the columns' xy grid)."""
-    planes = _halfspaces(hull)
+    segments (exact in z, sampled on the columns' xy grid); ``planes``: the hull's
+    half-spaces when the caller has them."""
+    if planes is None:
+        planes = _halfspaces(hull)
     lo, hi = hull.vertices.min(axis=0), hull.vertices.max(axis=0)
     first = np.maximum(np.ceil((lo[:2] - columns.origin) / columns.pitch), 0).astype(int)
     last = np.minimum(np.floor((hi[:2] - columns.origin) / columns.pitch),
@@ -117,7 +120,7 @@ def press(hull: TriangleMesh, columns: SolidColumns, tolerance: float, max_shift
     planes = _halfspaces(hull)
     normal, low, high = _thinnest(hull, planes)
     width = high - low
-    solid = solid_volume(columns, hull)
+    solid = solid_volume(columns, hull, planes)
     if not (width > 0 and solid > 0) or hull.volume <= (1.0 + tolerance) * solid:
         return hull
     gap_high, gap_low = _side_gaps(columns, hull, planes, normal)

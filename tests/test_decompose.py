@@ -24,7 +24,7 @@ from objectlib.hulls import convex_hull, merge_hulls, reduced_hull
 from objectlib.layouts import discover
 from objectlib.pipeline import import_entries
 from objectlib.planes import split_pieces
-from objectlib.quality import heightmap_agreement, hull_volume_ratio
+from objectlib.quality import heightmap_agreement, hull_volume_ratio, outside_distance
 from objectlib.records import ImportOptions
 from planner.catalog import builtin_catalog
 from planner.container import ContainerSpec
@@ -269,21 +269,13 @@ def test_ycb_hull_quality() -> None:
     for name in THIN_WALLED:  # pressed hulls still cover the scanned wall
         obj = summary.objects[name]
         points = obj.mesh.vertices[:: max(1, len(obj.mesh.vertices) // 4000)]
-        outside = np.min([_outside(points, h) for h in obj.hulls], axis=0)
+        outside = outside_distance(points, obj.hulls)
         if np.percentile(outside, 95) > 0.0005 or outside.max() > 0.0015:
             failures.append(f"{name}: mesh surface up to {outside.max() * 1000:.2f} mm outside "
                             f"its hulls (p95 {np.percentile(outside, 95) * 1000:.2f} mm)")
     print("\nname hulls volume-ratio agreement(hull shape) agreement(mesh shape)")
     print("\n".join(rows))
     assert not failures, "\n".join(failures)
-
-
-def _outside(points: np.ndarray, hull: TriangleMesh) -> np.ndarray:
-    """How far [m] each point lies outside the convex ``hull`` (0 inside)."""
-    from scipy.spatial import ConvexHull
-
-    planes = ConvexHull(hull.vertices).equations
-    return np.maximum((points @ planes[:, :3].T + planes[:, 3]).max(axis=1), 0.0)
 
 
 def test_a_failed_retry_keeps_the_first_hulls(monkeypatch: pytest.MonkeyPatch) -> None:

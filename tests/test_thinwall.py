@@ -7,12 +7,11 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy.spatial import ConvexHull
 
 from objectlib.decompose import DecompositionParams, DecompositionWarning, decompose
 from objectlib.hulls import convex_hull
 from objectlib.planes import SolidColumns
-from objectlib.quality import hull_volume_ratio
+from objectlib.quality import hull_volume_ratio, outside_distance
 from objectlib.thinwall import press, solid_volume
 from planner.meshgen import TriangleMesh, box, extrude
 
@@ -26,12 +25,6 @@ def _wall(span_deg: float) -> TriangleMesh:
     outer = np.c_[RADIUS * np.cos(a), RADIUS * np.sin(a)]
     inner = np.c_[(RADIUS - WALL) * np.cos(a), (RADIUS - WALL) * np.sin(a)][::-1]
     return extrude(np.r_[outer, inner], LENGTH, center=False)
-
-
-def _outside(points: np.ndarray, hull: TriangleMesh) -> np.ndarray:
-    """How far [m] each point lies outside the convex ``hull`` (0 inside)."""
-    planes = ConvexHull(hull.vertices).equations
-    return np.maximum((points @ planes[:, :3].T + planes[:, 3]).max(axis=1), 0.0)
 
 
 def test_solid_volume_measures_the_wall_inside_a_hull() -> None:
@@ -59,10 +52,10 @@ def test_press_keeps_the_convex_face_and_takes_the_wall_volume() -> None:
     # onto the wall.
     a = np.radians(np.linspace(-15.0, 15.0, 31))
     mid_outer = np.c_[RADIUS * np.cos(a), RADIUS * np.sin(a), np.full_like(a, LENGTH / 2)]
-    off = _outside(mid_outer, pressed)
+    off = outside_distance(mid_outer, [pressed])
     assert off[np.abs(a) <= np.radians(10.0)].max() < 0.05 * WALL and off.max() < 0.5 * WALL
     inner_middle = np.array([[RADIUS - WALL, 0.0, LENGTH / 2]])
-    assert _outside(inner_middle, hull)[0] == 0.0
+    assert outside_distance(inner_middle, [hull])[0] == 0.0
     gap_before = RADIUS - WALL - hull.vertices[:, 0].min()
     gap_after = RADIUS - WALL - pressed.vertices[:, 0].min()
     assert gap_before > WALL and abs(gap_after) < 0.6 * gap_before
@@ -92,7 +85,7 @@ def test_decompose_presses_thin_walls_beyond_the_retry_tolerance() -> None:
     assert hull_volume_ratio(wall, pressed) < 1.2
     assert len(pressed) == len(plain)
     points = wall.vertices
-    cover = np.min([_outside(points, h) for h in pressed], axis=0)
+    cover = outside_distance(points, pressed)
     assert cover.max() < DecompositionParams().thin_wall_shift + 1e-6
     # An object within the retry tolerance is not touched.
     notch = extrude(np.array([(0, 0), (0.1, 0), (0.1, 0.04), (0.04, 0.04), (0.04, 0.1),
