@@ -31,39 +31,13 @@ from rich.table import Table
 from planner.container import ContainerSpec
 from planner.episode import StepRecord, run_episode
 from planner.packer import PackerConfig
-from planner.rasterize import ray_heights
+from planner.scan import heightmap_from_depth
 from planner.sequences import generate_sequences
 from sdfpack.objects import load_object_set
 from sdfpack.twin_setup import twin_executor, twin_shapes
+from twin.truth import settled_heightmap
 
 GOAL = 0.98
-RAY_STEP = 0.0005  # [m] spacing of the reference's vertical rays
-
-
-def settled_heightmap(executor, margin: float = 0.0) -> np.ndarray:
-    """Each cell's highest point of the objects in the container (their visual meshes, what
-    the camera renders; the hulls of objects without one), sampled by vertical
-    rays every :data:`RAY_STEP` (finer than the camera's ~1.4 mm pixels, so a sliver of an
-    object narrower than a pixel counts as rarely as in a scan); with ``margin`` [m], only
-    the rays at least that far inside the cell."""
-    container: ContainerSpec = executor.cell.container
-    inverse = np.linalg.inv(executor.cell.T_world_container)
-    fine = round(container.cell_xy / RAY_STEP)
-    size = (container.nx * fine, container.ny * fine)
-    top = np.zeros(size)
-    for index in executor.snapshot()["sim_placed"]:  # the objects in the container
-        body = executor.data.body(executor.bodies[index])
-        rotation = inverse[:3, :3] @ body.xmat.reshape(3, 3)
-        offset = inverse[:3, :3] @ body.xpos + inverse[:3, 3]
-        obj = executor.objects[index]
-        for mesh in (obj.hulls if obj.visual is None else (obj.visual,)):
-            v = np.asarray(mesh.vertices) @ rotation.T + offset
-            mesh_top, _ = ray_heights(v, np.asarray(mesh.faces), size, RAY_STEP)
-            top = np.maximum(top, mesh_top)
-    band = round(margin / RAY_STEP)
-    blocks = top.reshape(container.nx, fine, container.ny, fine)
-    inner = blocks[:, band:fine - band, :, band:fine - band].max(axis=(1, 3))
-    return np.clip(inner, 0.0, container.height)
 
 
 def main() -> None:
@@ -80,7 +54,7 @@ def main() -> None:
     executor = twin_executor(setup, container, sequence, console)
     sequence = twin_shapes(sequence, executor)
     margin = executor.nudger.params.cell_margin
-    rows: list[tuple[int, str, float, float, float]] = []
+    rows: list[tuple] = []
 
     def measure(record: StepRecord, heightmap: np.ndarray) -> None:
         if record.outcome is None:
@@ -88,12 +62,15 @@ def main() -> None:
         frame = executor.camera.frame(executor.data)
         cz = container.cell_z
         truth, truth_margin = settled_heightmap(executor), settled_heightmap(executor, margin)
-        plain = frame.heightmap(container).heightmap
-        trimmed = frame.heightmap(container, cell_margin=margin).heightmap
+        points = frame.image_points(container)
+        pixels = heightmap_from_depth(frame.depth, frame.intrinsics, frame.T_container_camera,
+                                      container, points=points, interpolate=False).heightmap
+        plain = frame.heightmap(container, points).heightmap
+        trimmed = frame.heightmap(container, points, cell_margin=margin).heightmap
         rows.append((record.step, record.placement.object_name,
-                     float((np.abs(plain - truth) <= cz).mean()),
-                     float((np.abs(trimmed - truth_margin) <= cz).mean()),
-                     float((np.abs(heightmap - truth_margin) <= cz).mean())))
+                     *(float((np.abs(scan - reference) <= cz).mean()) for scan, reference in (
+                         (pixels, truth), (plain, truth), (trimmed, truth_margin),
+                         (heightmap, truth_margin)))))
 
     try:
         run_episode(sequence, container, PackerConfig(method="sdf"), executor=executor,
@@ -101,14 +78,15 @@ def main() -> None:
     finally:
         executor.close()
     table = Table(title=f"cells within one z cell of the settled scene, seed {args.seed}")
-    for col in ("", "plain scan", f"scan, {margin * 1000:g} mm margin", "planner's heightmap"):
+    for col in ("", "pixels only", "scan", f"scan, {margin * 1000:g} mm margin",
+                "planner's heightmap"):
         table.add_column(col)
     values = np.array([r[2:] for r in rows])
     for label, stat in (("mean", values.mean(axis=0)), ("min", values.min(axis=0)),
                         ("last step", values[-1])):
         table.add_row(label, *(f"{v:.2%}" for v in stat))
     table.add_row(f"steps >= {GOAL:.0%}", *(f"{int((values[:, k] >= GOAL).sum())}/{len(rows)}"
-                                             for k in range(3)))
+                                             for k in range(values.shape[1])))
     console.print(table)
 
 

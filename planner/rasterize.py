@@ -43,7 +43,7 @@ def _check_mesh(mesh: TriangleMesh, name: str) -> None:
         )
 
 
-def _pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def box_pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Enumerates the grid points in each item's inclusive index box.
 
     Args:
@@ -63,7 +63,7 @@ def _pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     return item, lo[item, 0] + local // nj_rep, lo[item, 1] + local % nj_rep
 
 
-def _chunks(counts: np.ndarray) -> list[slice]:
+def pair_chunks(counts: np.ndarray) -> list[slice]:
     """Splits items into consecutive slices of at most about ``_MAX_PAIRS`` pairs."""
     bounds, total, start = [], 0, 0
     for k, c in enumerate(counts.tolist()):
@@ -100,8 +100,8 @@ def ray_heights(v: np.ndarray, faces: np.ndarray, shape: tuple[int, int], step: 
     hi = np.floor(tri[:, :, :2].max(axis=1) / step - 0.5 + 1e-9).astype(np.int64)
     lo, hi = np.maximum(lo, 0), np.minimum(hi, [nrx - 1, nry - 1])
     counts = np.maximum(hi - lo + 1, 0).prod(axis=1)
-    for part in _chunks(counts):
-        item, i, j = _pairs(lo[part], hi[part])
+    for part in pair_chunks(counts):
+        item, i, j = box_pairs(lo[part], hi[part])
         t, a2 = tri[part][item], area2[part][item]
         px, py = (i + 0.5) * step, (j + 0.5) * step
         w0 = _cross(t[:, 1, 0], t[:, 1, 1], t[:, 2, 0], t[:, 2, 1], px, py) / a2
@@ -154,7 +154,7 @@ def _cover_uncovered(top: np.ndarray, bottom: np.ndarray, v: np.ndarray, faces: 
     lo = np.floor(tri[:, :, :2].min(axis=1) / cell).astype(np.int64)
     hi = np.floor(tri[:, :, :2].max(axis=1) / cell).astype(np.int64)
     lo, hi = np.maximum(lo, 0), np.minimum(hi, np.array(top.shape) - 1)
-    item, i, j = _pairs(lo, hi)
+    item, i, j = box_pairs(lo, hi)
     keep = ~np.isfinite(bottom[i, j])
     item, i, j = item[keep], i[keep], j[keep]
     if len(item) == 0:

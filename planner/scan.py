@@ -16,6 +16,10 @@ from planner.errors import InvalidInputError
 
 _WALL_BAND = 0.0015  # [m] points this close to a wall plane are wall, not contents
 
+SURFACE_MIN_ANGLE_DEG = 5.0
+"""Two neighbouring pixels whose joining segment lies within this angle [deg] of the viewing
+ray see two different surfaces (a depth edge), not one (:func:`surface_crossings`)."""
+
 
 @dataclass(frozen=True)
 class ScanResult:
@@ -33,6 +37,26 @@ class ScanResult:
 
 
 @dataclass(frozen=True)
+class ImagePoints:
+    """Every pixel of a depth frame back-projected into the container frame.
+
+    Attributes:
+        grid: ``float64[H, W, 3]`` the pixels' points [m] (NaN rows where depth is invalid).
+        inside: ``bool[H, W]`` pixels whose point lies inside the container, off its walls.
+        camera_origin: ``float64[3]`` the camera centre [m].
+    """
+
+    grid: np.ndarray
+    inside: np.ndarray
+    camera_origin: np.ndarray
+
+    @property
+    def cloud(self) -> np.ndarray:
+        """``float64[N, 3]`` the points inside the container [m]."""
+        return self.grid[self.inside]
+
+
+@dataclass(frozen=True)
 class DepthFrame:
     """One top-down depth image with its camera model and pose.
 
@@ -46,15 +70,14 @@ class DepthFrame:
     intrinsics: np.ndarray
     T_container_camera: np.ndarray
 
-    def points(self, container: ContainerSpec) -> np.ndarray:
-        """The frame's points inside ``container`` (:func:`container_points`)."""
-        return container_points(self.depth, self.intrinsics, self.T_container_camera,
-                                container)
+    def image_points(self, container: ContainerSpec) -> ImagePoints:
+        """The frame's pixels in the container frame (:func:`image_points`)."""
+        return image_points(self.depth, self.intrinsics, self.T_container_camera, container)
 
-    def heightmap(self, container: ContainerSpec, points: np.ndarray | None = None,
+    def heightmap(self, container: ContainerSpec, points: ImagePoints | None = None,
                   cell_margin: float = 0.0) -> ScanResult:
         """The frame's heightmap on ``container``'s grid (:func:`heightmap_from_depth`;
-        ``points``: this frame's :meth:`points` when the caller already has them)."""
+        ``points``: this frame's :meth:`image_points` when the caller already has them)."""
         return heightmap_from_depth(self.depth, self.intrinsics, self.T_container_camera,
                                     container, points=points, cell_margin=cell_margin)
 
@@ -72,27 +95,86 @@ def backproject(depth: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
     return points.reshape(-1, 3)
 
 
-def container_points(depth: np.ndarray, intrinsics: np.ndarray, T_container_camera: np.ndarray,
-                     container: ContainerSpec) -> np.ndarray:
-    """Valid depth points ``float[N, 3]`` inside the container, in its frame [m]; points on
-    the walls' inner faces and outside the walls are dropped."""
-    rotation = T_container_camera[:3, :3]
-    points = backproject(depth, intrinsics)
-    points = points[~np.isnan(points[:, 0])] @ rotation.T + T_container_camera[:3, 3]
-    x, y = points[:, 0], points[:, 1]
-    inside = ((x > _WALL_BAND) & (x < container.width - _WALL_BAND) & (y > _WALL_BAND)
-              & (y < container.depth - _WALL_BAND))
-    return points[inside]
+def image_points(depth: np.ndarray, intrinsics: np.ndarray, T_container_camera: np.ndarray,
+                 container: ContainerSpec) -> ImagePoints:
+    """Every pixel's point in the container frame, and which lie inside the container (points
+    on the walls' inner faces and outside the walls do not)."""
+    h, w = depth.shape
+    rotation, origin = T_container_camera[:3, :3], T_container_camera[:3, 3]
+    grid = (backproject(depth, intrinsics) @ rotation.T + origin).reshape(h, w, 3)
+    x, y = grid[..., 0], grid[..., 1]
+    with np.errstate(invalid="ignore"):  # NaN compares False: invalid pixels are not inside
+        inside = ((x > _WALL_BAND) & (x < container.width - _WALL_BAND) & (y > _WALL_BAND)
+                  & (y < container.depth - _WALL_BAND))
+    return ImagePoints(grid=grid, inside=inside, camera_origin=np.array(origin, dtype=float))
+
+
+def surface_crossings(points: ImagePoints, container: ContainerSpec
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the surface between two neighbouring pixels crosses a cell side.
+
+    Pixels sample the surface ~1.4 mm apart; on a steep surface a cell's highest point, on
+    its side, can lie several millimetres above the nearest pixel inside the cell. Between
+    two neighbouring pixels (along image rows and columns) that lie in different cells, the
+    surface is taken as the straight segment joining them, and its point on the cell side
+    counts for the cells on both sides. Pixels whose segment runs within
+    :data:`SURFACE_MIN_ANGLE_DEG` of the viewing ray are a depth edge (the camera looks past
+    one surface onto another), not joined.
+
+    Returns:
+        ``float64[M, 3]`` the crossing points [m] and ``int64[M]`` ``ix``, ``iy`` of the
+        cell each counts for (every crossing twice, once per side).
+    """
+    cell, counts = container.cell_xy, (container.nx, container.ny)
+    sin_min = np.sin(np.radians(SURFACE_MIN_ANGLE_DEG))
+    found: list[np.ndarray] = []
+    cells: list[np.ndarray] = []
+    for a, b, usable in ((points.grid[:, :-1], points.grid[:, 1:],
+                          points.inside[:, :-1] & points.inside[:, 1:]),
+                         (points.grid[:-1], points.grid[1:],
+                          points.inside[:-1] & points.inside[1:])):
+        p, q = a[usable], b[usable]
+        d = q - p
+        ray = 0.5 * (p + q) - points.camera_origin
+        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+        length = np.linalg.norm(d, axis=1)
+        along = np.abs(np.einsum("ij,ij->i", d, ray))
+        across = np.sqrt(np.maximum(length ** 2 - along ** 2, 0.0))
+        joined = across >= sin_min * length
+        p, d = p[joined], d[joined]
+        for axis in (0, 1):
+            side = np.floor(p[:, axis] / cell)
+            other_side = np.floor((p[:, axis] + d[:, axis]) / cell)
+            crosses = np.abs(other_side - side) == 1
+            upper = np.maximum(side, other_side)[crosses]
+            s = (upper * cell - p[crosses, axis]) / d[crosses, axis]
+            crossing = p[crosses] + s[:, None] * d[crosses]
+            across_index = np.clip(np.floor(crossing[:, 1 - axis] / cell), 0,
+                                   counts[1 - axis] - 1).astype(np.int64)
+            for index in (upper - 1, upper):
+                along_index = np.clip(index, 0, counts[axis] - 1).astype(np.int64)
+                found.append(crossing)
+                if axis == 0:
+                    cells.append(np.stack([along_index, across_index], axis=1))
+                else:
+                    cells.append(np.stack([across_index, along_index], axis=1))
+    if not found:
+        return np.empty((0, 3)), np.empty(0, np.int64), np.empty(0, np.int64)
+    ij = np.concatenate(cells)
+    return np.concatenate(found), ij[:, 0], ij[:, 1]
 
 
 def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_camera: np.ndarray,
                          container: ContainerSpec, min_valid_fraction: float = 0.5,
-                         points: np.ndarray | None = None, cell_margin: float = 0.0
-                         ) -> ScanResult:
+                         points: ImagePoints | None = None, cell_margin: float = 0.0,
+                         interpolate: bool = True) -> ScanResult:
     """Builds the container heightmap from one top-down depth image.
 
-    Each cell takes the highest point that falls inside it (conservative: what the gripper
-    must clear); points on the walls' inner faces and outside the container are dropped.
+    Each cell takes the highest point of the scanned surface over it (conservative: what the
+    gripper must clear): the highest pixel inside it and, with ``interpolate``, where the
+    surface between two neighbouring pixels crosses its sides (:func:`surface_crossings`), so
+    a steep surface rising out of the cell counts up to the cell's side, not only up to the
+    last pixel inside. Points on the walls' inner faces and outside the container are dropped.
     With a ``cell_margin``, points in the band that wide along a cell's border count only
     for a cell no point lands farther inside: an edge reaching a few millimetres into a cell
     does not raise the whole cell. That is for callers that check the last millimetres
@@ -109,8 +191,9 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
         T_container_camera: 4x4 pose of the camera in the container frame.
         container: the container.
         min_valid_fraction: fewer valid pixels than this is an error.
-        points: the image's :func:`container_points`, when the caller already made them.
+        points: the image's :func:`image_points`, when the caller already made them.
         cell_margin: width [m] of the border band, in [0, cell / 4].
+        interpolate: also count the surface between pixels at the cell sides.
 
     Raises:
         InvalidInputError: wrong shapes, a non-rigid pose, too few valid depth pixels, or a
@@ -135,13 +218,18 @@ def heightmap_from_depth(depth: np.ndarray, intrinsics: np.ndarray, T_container_
             f"at least {min_valid_fraction:.0%} are needed"
         )
     if points is None:
-        points = container_points(depth, intrinsics, T_container_camera, container)
-    x, y, z = points.T
+        points = image_points(depth, intrinsics, T_container_camera, container)
+    x, y, z = points.cloud.T
     ix = np.minimum((x / container.cell_xy).astype(np.int64), container.nx - 1)
     iy = np.minimum((y / container.cell_xy).astype(np.int64), container.ny - 1)
     heights = np.full(container.grid_shape, -np.inf)
     np.maximum.at(heights, (ix, iy), z)
     observed = np.isfinite(heights)
+    if interpolate:
+        crossings, cx, cy = surface_crossings(points, container)
+        np.maximum.at(heights, (cx, cy), crossings[:, 2])
+        x, y, z = np.concatenate([np.stack([x, y, z], axis=1), crossings]).T
+        ix, iy = np.concatenate([ix, cx]), np.concatenate([iy, cy])
     if cell_margin > 0:
         heights = _trimmed(heights, x, y, z, ix, iy, container.cell_xy, cell_margin)
 

@@ -153,8 +153,8 @@ class PhysicsExecutor(Settling):
         keeps its points."""
         with self.stopwatch.measure("render"):
             frame = self.camera.frame(self.data)
-            points = frame.points(self.cell.container)
-            self.nudger.observe(points)
+            points = frame.image_points(self.cell.container)
+            self.nudger.observe(points.cloud)
             return frame.heightmap(self.cell.container, points,
                                    cell_margin=self.nudger.params.cell_margin)
 

@@ -1,0 +1,84 @@
+"""Exact highest point of a triangle mesh over each cell of a grid: the analytic heightmap.
+
+z is linear on a triangle, so its maximum over the convex polygon where the triangle meets a
+closed cell lies at one of that polygon's corners: a triangle vertex inside the cell, a
+triangle edge crossing a cell side, or a cell corner inside the triangle's projection.
+Testing those 19 candidates per (triangle, cell) pair gives the exact maximum, vertical
+faces and slivers narrower than any ray spacing included. This is the reference a scan is
+measured against (:mod:`benchmarks.scan_settled`, ``tests/test_scan_settled.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.rasterize import box_pairs, pair_chunks
+
+_TOL = 1e-12  # [m] a point this close to a cell side counts as on it
+
+
+def cell_max_heights(vertices: np.ndarray, faces: np.ndarray, size: tuple[int, int],
+                     cell: float, margin: float = 0.0) -> np.ndarray:
+    """Highest point of the mesh over each closed cell of a ``size`` grid of ``cell`` [m]
+    (with ``margin`` [m]: over the cell shrunk by that much on every side).
+
+    Args:
+        vertices: ``[N, 3]`` in the grid frame (cell (0, 0) spans ``[0, cell]^2``) [m].
+        faces: ``[M, 3]`` triangle indices.
+        size: cells along x and y.
+        cell: cell size [m].
+        margin: border band left out of every cell [m], below ``cell / 2``.
+
+    Returns:
+        ``float64[size]`` heights [m]; ``-inf`` where no part of the mesh is over the cell.
+        Parts of the mesh outside the grid are ignored.
+    """
+    top = np.full(size[0] * size[1], -np.inf)
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    lo = np.floor((tri[:, :, :2].min(axis=1) - _TOL) / cell).astype(np.int64)
+    hi = np.floor((tri[:, :, :2].max(axis=1) + _TOL) / cell).astype(np.int64)
+    lo, hi = np.maximum(lo, 0), np.minimum(hi, np.array(size) - 1)
+    counts = np.maximum(hi - lo + 1, 0).prod(axis=1)
+    for part in pair_chunks(counts):
+        item, i, j = box_pairs(lo[part], hi[part])
+        if item.size:
+            z = _max_over_cells(tri[part][item], i * cell + margin, j * cell + margin,
+                                cell - 2.0 * margin)
+            np.maximum.at(top, i * size[1] + j, z)
+    return top.reshape(size)
+
+
+def _max_over_cells(t: np.ndarray, x0: np.ndarray, y0: np.ndarray, cell: float) -> np.ndarray:
+    """Per pair, the highest point of triangle ``t[k]`` over the cell at ``(x0[k], y0[k])``
+    (``-inf`` where they do not meet)."""
+    x1, y1 = x0 + cell, y0 + cell
+    best = np.full(len(t), -np.inf)
+
+    def inside(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return ((x >= x0 - _TOL) & (x <= x1 + _TOL) & (y >= y0 - _TOL) & (y <= y1 + _TOL))
+
+    for k in range(3):  # vertices inside the cell
+        best = np.where(inside(t[:, k, 0], t[:, k, 1]), np.maximum(best, t[:, k, 2]), best)
+    for k in range(3):  # edges crossing a cell side
+        a, b = t[:, k], t[:, (k + 1) % 3]
+        d = b - a
+        for axis, sides in ((0, (x0, x1)), (1, (y0, y1))):
+            for side in sides:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    s = (side - a[:, axis]) / d[:, axis]
+                    p = a + s[:, None] * d
+                p[:, axis] = side
+                ok = np.isfinite(s) & (s >= 0.0) & (s <= 1.0) & inside(p[:, 0], p[:, 1])
+                best = np.where(ok, np.maximum(best, p[:, 2]), best)
+    e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    det = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]
+    proper = np.abs(det) > 1e-18  # vertical triangles: their edges gave every candidate
+    safe = np.where(proper, det, 1.0)
+    for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):  # cell corners in the triangle
+        px, py = cx - t[:, 0, 0], cy - t[:, 0, 1]
+        u = (px * e2[:, 1] - e2[:, 0] * py) / safe
+        v = (e1[:, 0] * py - px * e1[:, 1]) / safe
+        ok = proper & (u >= -1e-9) & (v >= -1e-9) & (u + v <= 1.0 + 1e-9)
+        z = t[:, 0, 2] + u * e1[:, 2] + v * e2[:, 2]
+        best = np.where(ok, np.maximum(best, z), best)
+    return best

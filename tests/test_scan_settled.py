@@ -1,0 +1,58 @@
+"""Scan accuracy on settled physics scenes: real MuJoCo physics, real offscreen depth."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from rich.console import Console
+
+from planner.catalog import builtin_shapes
+from planner.container import ContainerSpec
+from planner.episode import StepRecord, run_episode
+from planner.packer import PackerConfig
+from planner.scan import heightmap_from_depth
+from sdfpack.twin_setup import twin_executor, twin_shapes
+from twin.truth import settled_heightmap
+
+# Curved objects (on their natural rest) among boxes: steep flanks between pixels.
+NAMES = ["apple", "soup_can", "tennis_ball", "tea_box", "baseball", "milk_carton"]
+
+
+def test_scans_of_settled_objects_match_the_analytic_heightmap() -> None:
+    container = ContainerSpec()
+    shapes = builtin_shapes(container)
+    args = argparse.Namespace(mode="physics", objects="builtin", rehearse=True, nudge=True)
+    executor = twin_executor(args, container, [shapes[n] for n in NAMES], Console(quiet=True))
+    sequence = twin_shapes([shapes[n] for n in NAMES], executor)
+    cz = container.cell_z
+    within, pixels_within, above = [], [], []
+
+    def measure(record: StepRecord, heightmap: np.ndarray) -> None:
+        if record.outcome is None:
+            return
+        truth = settled_heightmap(executor)
+        frame = executor.camera.frame(executor.data)
+        scan = frame.heightmap(container)
+        pixels = heightmap_from_depth(frame.depth, frame.intrinsics, frame.T_container_camera,
+                                      container, interpolate=False)
+        within.append((np.abs(scan.heightmap - truth) <= cz).mean())
+        pixels_within.append((np.abs(pixels.heightmap - truth) <= cz).mean())
+        seen = scan.observed
+        above.append((scan.heightmap[seen] > truth[seen] + cz).mean())
+
+    try:
+        result = run_episode(sequence, container, PackerConfig(method="sdf"),
+                             executor=executor, on_step=measure)
+    finally:
+        executor.close()
+    assert sum(s.success for s in result.steps) >= len(NAMES) - 1
+    assert len(within) >= len(NAMES) - 1
+    # The goal: >= 98 % of the cells within one z cell. Measured 97.9-99.2 % per step here;
+    # fuller bins hide more (benchmarks/scan_settled.py: ~95 % on whole episodes).
+    assert np.mean(within) >= 0.98, f"cells within one z cell per step: {within}"
+    assert min(within) >= 0.975, f"cells within one z cell per step: {within}"
+    # The surface between pixels is what lifts the scan to the cell sides on the flanks...
+    assert np.mean(within) > np.mean(pixels_within), (within, pixels_within)
+    # ...and joining pixels never makes up height: seen cells are not above the truth.
+    assert max(above) <= 0.002, f"share of seen cells above the truth per step: {above}"

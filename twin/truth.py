@@ -1,0 +1,37 @@
+"""The analytic heightmap of the settled scene: what a perfect top-down scan would give."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.cell_max import cell_max_heights
+
+
+def settled_heightmap(executor, margin: float = 0.0) -> np.ndarray:
+    """Each cell's highest point of the objects in the container at their simulated poses.
+
+    The objects are their visual meshes (what the camera renders; the hulls of objects
+    without one), exact over the closed cell (:func:`planner.cell_max.cell_max_heights`).
+
+    Args:
+        executor: a :class:`twin.physics.PhysicsExecutor` (or robot executor) between steps.
+        margin: with a margin [m], over each cell shrunk by that much (the convention of a
+            scan with that cell margin).
+
+    Returns:
+        ``float64[nx, ny]`` heights [m], clipped to the container.
+    """
+    container = executor.cell.container
+    inverse = np.linalg.inv(executor.cell.T_world_container)
+    top = np.zeros(container.grid_shape)
+    for index in executor.snapshot()["sim_placed"]:  # the objects in the container
+        body = executor.data.body(executor.bodies[index])
+        rotation = inverse[:3, :3] @ body.xmat.reshape(3, 3)
+        offset = inverse[:3, :3] @ body.xpos + inverse[:3, 3]
+        obj = executor.objects[index]
+        for mesh in (obj.hulls if obj.visual is None else (obj.visual,)):
+            v = np.asarray(mesh.vertices) @ rotation.T + offset
+            top = np.maximum(top, cell_max_heights(v, np.asarray(mesh.faces),
+                                                   container.grid_shape, container.cell_xy,
+                                                   margin))
+    return np.clip(top, 0.0, container.height)
