@@ -54,6 +54,28 @@ def polygon_area(polygon_xy: np.ndarray) -> float:
     return 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
 
 
+def counter_clockwise(points: np.ndarray, what: str, zero_area: str | None = None) -> np.ndarray:
+    """Checks a closed polygon encloses an area and is simple, and turns it counter-clockwise.
+
+    Args:
+        points: ``float64[n, 2]`` closed polygon, its last point not repeating the first.
+        what: what the polygon is, for the error messages (``"polygon"``).
+        zero_area: the error message of a polygon without area; ``"{what} has zero area"``
+            when None.
+
+    Returns:
+        ``points`` itself if counter-clockwise, else a reversed copy.
+
+    Raises:
+        InvalidInputError: the polygon has zero area or intersects itself.
+    """
+    area = polygon_area(points)
+    if abs(area) < 1e-12:
+        raise InvalidInputError(zero_area if zero_area is not None else f"{what} has zero area")
+    check_simple(points, closed=True, what=what)
+    return points if area > 0 else points[::-1].copy()
+
+
 def clean_polygon(polygon_xy: np.ndarray) -> np.ndarray:
     """Validates a simple polygon and returns it counter-clockwise, ``float64[n, 2]``."""
     p = np.asarray(polygon_xy, dtype=np.float64)
@@ -67,11 +89,7 @@ def clean_polygon(polygon_xy: np.ndarray) -> np.ndarray:
         raise InvalidInputError(f"polygon needs at least 3 distinct points, got {len(p)}")
     if np.any(np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1) < 1e-9):
         raise InvalidInputError("polygon has repeated consecutive points")
-    area = polygon_area(p)
-    if abs(area) < 1e-12:
-        raise InvalidInputError("polygon has zero area")
-    check_simple(p, closed=True, what="polygon")
-    return p if area > 0 else p[::-1].copy()
+    return counter_clockwise(p, "polygon")
 
 
 def triangulate_polygon(polygon_xy: np.ndarray) -> np.ndarray:

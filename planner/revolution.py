@@ -15,7 +15,7 @@ import numpy as np
 
 from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh, positive_length
-from planner.polygons import check_simple, polygon_area
+from planner.polygons import counter_clockwise
 
 
 def _clean_profile(profile_rz: np.ndarray) -> np.ndarray:
@@ -36,11 +36,8 @@ def _clean_profile(profile_rz: np.ndarray) -> np.ndarray:
     p[[0, -1], 0] = 0.0
     if np.any(np.linalg.norm(np.diff(p, axis=0), axis=1) < 1e-9):
         raise InvalidInputError("revolve profile has repeated consecutive points")
-    area = polygon_area(p)
-    if abs(area) < 1e-12:
-        raise InvalidInputError("revolve profile encloses zero area")
-    check_simple(p, closed=True, what="revolve profile")
-    return p if area > 0 else p[::-1].copy()
+    return counter_clockwise(p, "revolve profile",
+                             zero_area="revolve profile encloses zero area")
 
 
 def revolve(profile_rz: np.ndarray, segments: int = 48) -> TriangleMesh:

@@ -10,10 +10,11 @@ import csv
 import io
 import json
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from planner.fileio import atomic_write_bytes
+from planner.metrics import PackingMetrics
 
 RECORD_FORMAT = 1
 """Version of the case record layout."""
@@ -23,22 +24,16 @@ RECORD_FORMAT = 1
 class CaseRecord:
     """Outcome of one benchmark case (SI units).
 
+    The JSON form and the CSV row are flat: the metrics' fields stand in the place of
+    ``metrics``, between ``objects`` and ``wall_time``.
+
     Attributes:
         method: method name (a heuristic or ``genetic_dblf``).
         order: buffer setting (fixed, decreasing, controllable).
         buffer: buffer size K.
         case: index of the sequence.
         objects: number of objects in the sequence.
-        packed_volume: packed true volume in [m^3].
-        compactness: packed volume / (max height x floor area).
-        pyramidality: packed volume / volume under the heightmap.
-        count: number of packed objects.
-        failed: number of failed placements.
-        success_rate: packed / (packed + failed).
-        max_height: highest point of the final heightmap in [m].
-        time_per_object: mean planning time per decision in [s].
-        time_median: median planning time per decision in [s].
-        time_p95: 95th percentile of the planning time per decision in [s].
+        metrics: the episode's packing metrics (volume, compactness, planning times...).
         wall_time: wall-clock time of the whole episode in [s].
         plan_times: planning time of every decision in [s].
         format: record layout version.
@@ -49,33 +44,35 @@ class CaseRecord:
     buffer: int
     case: int
     objects: int
-    packed_volume: float
-    compactness: float
-    pyramidality: float
-    count: int
-    failed: int
-    success_rate: float
-    max_height: float
-    time_per_object: float
-    time_median: float
-    time_p95: float
+    metrics: PackingMetrics
     wall_time: float
     plan_times: tuple[float, ...]
     format: int = RECORD_FORMAT
 
     def to_dict(self) -> dict:
-        """JSON-ready form."""
-        data = asdict(self)
+        """JSON-ready flat form."""
+        data = {}
+        for f in fields(self):
+            if f.name == "metrics":
+                data.update(self.metrics.to_dict())
+            else:
+                data[f.name] = getattr(self, f.name)
         data["plan_times"] = list(self.plan_times)
         return data
 
     @classmethod
     def from_dict(cls, data: dict) -> CaseRecord:
-        """Builds a record from its JSON form, ignoring unknown keys."""
-        names = {f.name for f in fields(cls)}
+        """Builds a record from its flat JSON form, ignoring unknown keys.
+
+        Raises:
+            TypeError: a field is missing.
+        """
+        names = {f.name for f in fields(cls)} - {"metrics"}
+        metric_names = {f.name for f in fields(PackingMetrics)}
         values = {k: v for k, v in data.items() if k in names}
         values["plan_times"] = tuple(float(t) for t in values.get("plan_times", ()))
-        return cls(**values)
+        metrics = PackingMetrics(**{k: v for k, v in data.items() if k in metric_names})
+        return cls(metrics=metrics, **values)
 
     def csv_row(self) -> dict:
         """One CSV row (every field but the per-decision times)."""
@@ -84,7 +81,18 @@ class CaseRecord:
         return row
 
 
-CSV_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(CaseRecord) if f.name != "plan_times")
+def _flat_fields() -> tuple[str, ...]:
+    """The keys of :meth:`CaseRecord.to_dict`, in order."""
+    names: list[str] = []
+    for f in fields(CaseRecord):
+        if f.name == "metrics":
+            names.extend(m.name for m in fields(PackingMetrics))
+        else:
+            names.append(f.name)
+    return tuple(names)
+
+
+CSV_FIELDS: tuple[str, ...] = tuple(name for name in _flat_fields() if name != "plan_times")
 
 
 def record_path(out: Path, order: str, method: str, case: int) -> Path:

@@ -79,10 +79,10 @@ def _volume_change(mine: dict[int, CaseRecord],
     common = sorted(set(mine) & set(base))
     if not common:
         return None, 0
-    base_total = sum(base[c].packed_volume for c in common)
+    base_total = sum(base[c].metrics.packed_volume for c in common)
     if base_total <= 0:
         return None, len(common)
-    return sum(mine[c].packed_volume for c in common) / base_total - 1.0, len(common)
+    return sum(mine[c].metrics.packed_volume for c in common) / base_total - 1.0, len(common)
 
 
 def summarize(records: Sequence[CaseRecord], order: str) -> list[MethodRow]:
@@ -99,14 +99,14 @@ def summarize(records: Sequence[CaseRecord], order: str) -> list[MethodRow]:
     rows = []
     for method in sorted(by_method, key=lambda m: (rank.get(m, len(rank)), m)):
         cases = by_method[method]
-        mean, ci = mean_ci([r.packed_volume for r in cases.values()])
+        mean, ci = mean_ci([r.metrics.packed_volume for r in cases.values()])
         change, paired = _volume_change(cases, base)
         rows.append(MethodRow(
             method=method, cases=len(cases), volume_mean=mean, volume_ci=ci,
             volume_change=change, paired_cases=paired,
-            compactness=float(np.mean([r.compactness for r in cases.values()])),
-            count=float(np.mean([r.count for r in cases.values()])),
-            time_per_object=float(np.mean([r.time_per_object for r in cases.values()])),
+            compactness=float(np.mean([r.metrics.compactness for r in cases.values()])),
+            count=float(np.mean([r.metrics.count for r in cases.values()])),
+            time_per_object=float(np.mean([r.metrics.time_per_object for r in cases.values()])),
         ))
     return rows
 

@@ -103,7 +103,7 @@ def _record(task: Task, buffer: int, objects: int, result: EpisodeResult,
             wall_time: float) -> CaseRecord:
     return CaseRecord(
         method=task.method, order=task.order, buffer=buffer, case=task.case, objects=objects,
-        **result.metrics.to_dict(), wall_time=wall_time,
+        metrics=result.metrics, wall_time=wall_time,
         plan_times=tuple(float(s.plan_time) for s in result.steps),
     )
 

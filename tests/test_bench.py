@@ -13,6 +13,7 @@ import pytest
 import trimesh
 from rich.console import Console
 
+from planner.metrics import PackingMetrics
 from sdfpack.bench import run_bench
 from sdfpack.bench_args import GENETIC, BenchSettings, add_bench_arguments
 from sdfpack.bench_records import CaseRecord
@@ -211,10 +212,11 @@ def test_confidence_interval_matches_hand_computation() -> None:
 
 
 def _rec(method: str, case: int, volume: float) -> CaseRecord:
+    metrics = PackingMetrics(packed_volume=volume, compactness=0.5, pyramidality=0.5, count=4,
+                             failed=1, success_rate=0.8, max_height=0.1, time_per_object=0.01,
+                             time_median=0.01, time_p95=0.02)
     return CaseRecord(method=method, order="fixed", buffer=5, case=case, objects=10,
-                      packed_volume=volume, compactness=0.5, pyramidality=0.5, count=4, failed=1,
-                      success_rate=0.8, max_height=0.1, time_per_object=0.01, time_median=0.01,
-                      time_p95=0.02, wall_time=0.1, plan_times=(0.01,))
+                      metrics=metrics, wall_time=0.1, plan_times=(0.01,))
 
 
 def test_volume_change_uses_the_cases_both_methods_ran() -> None:
