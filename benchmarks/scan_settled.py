@@ -31,27 +31,36 @@ from rich.table import Table
 from planner.container import ContainerSpec
 from planner.episode import StepRecord, run_episode
 from planner.packer import PackerConfig
-from planner.scan import heightmap_from_depth
+from planner.scan import heightmap_from_frames
 from planner.sequences import generate_sequences
 from sdfpack.objects import load_object_set
 from sdfpack.twin_setup import twin_executor, twin_shapes
+from twin.cell import CameraSpec
 from twin.truth import settled_heightmap
 
 GOAL = 0.98
+CORNERS = ((-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1))
+VIEWS = {"centre": ((0.0, 0.0),), "corners": CORNERS, "centre+corners": ((0.0, 0.0), *CORNERS)}
+"""Camera layouts to compare: x, y offsets [m] of the views from the container centre."""
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-objects", type=int, default=35)
+    parser.add_argument("--views", choices=sorted(VIEWS), default="centre",
+                        help="where the depth cameras stand (default: the twin's one camera)")
+    parser.add_argument("--resolution", default="640x480", help="camera image, WxH [px]")
     args = parser.parse_args()
+    width, height = (int(v) for v in args.resolution.lower().split("x"))
+    camera = CameraSpec(width=width, height=height, views=VIEWS[args.views])
     container = ContainerSpec()
     loaded = load_object_set("builtin", container)
     shapes = loaded.shapes
     sequence = generate_sequences(list(shapes), 1, 80, args.seed).resolve(shapes, 0)
     console = Console()
     setup = argparse.Namespace(mode="physics", objects="builtin", rehearse=True, nudge=True)
-    executor = twin_executor(setup, container, sequence, console)
+    executor = twin_executor(setup, container, sequence, console, camera=camera)
     sequence = twin_shapes(sequence, executor)
     margin = executor.nudger.params.cell_margin
     rows: list[tuple] = []
@@ -59,14 +68,16 @@ def main() -> None:
     def measure(record: StepRecord, heightmap: np.ndarray) -> None:
         if record.outcome is None:
             return
-        frame = executor.camera.frame(executor.data)
+        frames = executor.camera.frames(executor.data)
         cz = container.cell_z
         truth, truth_margin = settled_heightmap(executor), settled_heightmap(executor, margin)
-        points = frame.image_points(container)
-        pixels = heightmap_from_depth(frame.depth, frame.intrinsics, frame.T_container_camera,
-                                      container, points=points, interpolate=False).heightmap
-        plain = frame.heightmap(container, points).heightmap
-        trimmed = frame.heightmap(container, points, cell_margin=margin).heightmap
+        points = [frame.image_points(container) for frame in frames]
+
+        def scan(**options) -> np.ndarray:
+            return heightmap_from_frames(frames, container, points=points, **options).heightmap
+
+        pixels, plain = scan(interpolate=False), scan()
+        trimmed = scan(cell_margin=margin)
         rows.append((record.step, record.placement.object_name,
                      *(float((np.abs(scan - reference) <= cz).mean()) for scan, reference in (
                          (pixels, truth), (plain, truth), (trimmed, truth_margin),
@@ -77,7 +88,8 @@ def main() -> None:
                     max_objects=args.max_objects, on_step=measure)
     finally:
         executor.close()
-    table = Table(title=f"cells within one z cell of the settled scene, seed {args.seed}")
+    table = Table(title=f"cells within one z cell of the settled scene, seed {args.seed}, "
+                        f"{len(camera.views)} x {width}x{height} depth")
     for col in ("", "pixels only", "scan", f"scan, {margin * 1000:g} mm margin",
                 "planner's heightmap"):
         table.add_column(col)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import os
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -17,6 +18,9 @@ from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.shapes import ObjectShape
 from sdfpack.objects import set_entries
+
+if TYPE_CHECKING:
+    from twin.cell import CameraSpec
 
 
 def hulled_objects(args: argparse.Namespace, container: ContainerSpec, names: set[str],
@@ -40,8 +44,10 @@ def hulled_objects(args: argparse.Namespace, container: ContainerSpec, names: se
 
 
 def twin_executor(args: argparse.Namespace, container: ContainerSpec,
-                  sequence: list[ObjectShape], console: Console):
-    """The twin executor of ``--mode physics|robot`` (None in geometric mode).
+                  sequence: list[ObjectShape], console: Console,
+                  camera: CameraSpec | None = None):
+    """The twin executor of ``--mode physics|robot`` (None in geometric mode); ``camera``: a
+    :class:`twin.cell.CameraSpec` for the scan cameras (default: the cell's one camera).
 
     Every arrival of the sequence gets a body: an object the twin loses (set aside, dropped)
     does not end the episode, so no bound short of the sequence holds. Parked bodies are
@@ -60,7 +66,8 @@ def twin_executor(args: argparse.Namespace, container: ContainerSpec,
     objects = [hulled[s.name] for s in sequence[:count]]
     console.print(f"building the MuJoCo cell with {len(objects)} object bodies ...")
     cls = RobotExecutor if args.mode == "robot" else PhysicsExecutor
-    return cls(objects, container, rehearsal=rehearsal_params(args), nudge=nudge_params(args))
+    return cls(objects, container, rehearsal=rehearsal_params(args), nudge=nudge_params(args),
+               camera=camera)
 
 
 def rehearsal_params(args: argparse.Namespace):
@@ -82,9 +89,11 @@ def nudge_params(args: argparse.Namespace):
     """Nudge settings of a twin run (``--no-nudge`` switches it off)."""
     from twin.nudge import NudgeParams
 
-    margin = getattr(args, "scan_margin", None)  # a resumed run keeps its own
-    return NudgeParams(enabled=getattr(args, "nudge", True),
-                       **({} if margin is None else {"scan_margin": float(margin)}))
+    enabled = getattr(args, "nudge", True)
+    margin = getattr(args, "scan_margin", None)  # only a resumed run has one: it keeps it
+    if margin is None:
+        return NudgeParams(enabled=enabled)
+    return NudgeParams(enabled=enabled, scan_margin=float(margin))
 
 
 def twin_clearance(args: argparse.Namespace) -> float:

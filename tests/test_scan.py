@@ -7,7 +7,7 @@ import pytest
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
-from planner.scan import fuse_prediction, heightmap_from_depth
+from planner.scan import DepthFrame, fuse_prediction, heightmap_from_depth, heightmap_from_frames
 from twin.box_scene import SCAN_SCENE, box_heightmap, scan_boxes
 from twin.cell import CameraSpec
 
@@ -135,3 +135,33 @@ def test_hidden_cells_take_the_prediction_capped_by_the_scan() -> None:
     np.testing.assert_allclose(fused[hidden], np.minimum(scan.heightmap[hidden], 0.25))
     with pytest.raises(InvalidInputError, match="shape"):
         fuse_prediction(scan, predicted[:3])
+
+
+def test_more_views_see_into_the_shadows_of_one() -> None:
+    """Four cameras over the corners see the floor a tall tower hides from the centre one."""
+    tower = [(0.235, 0.135, 0.275, 0.175, 0.26)]
+    truth = _analytic(CONTAINER, tower)
+    one = _scan_boxes(tower)
+    four = scan_boxes(CONTAINER, tower, camera=CameraSpec(
+        views=((-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1))))
+    assert (~one.observed).sum() >= 10
+    assert four.observed.all()
+    assert (np.abs(four.heightmap - truth) <= CONTAINER.cell_z).mean() >= 0.99
+    assert (np.abs(one.heightmap - truth) <= CONTAINER.cell_z).mean() < 0.99
+
+
+def test_frames_must_come_with_matching_points_and_valid_depth() -> None:
+    camera = CameraSpec()
+    depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)
+    frame = DepthFrame(depth, camera.intrinsics(), _looking_down(0.9))
+    blind = DepthFrame(np.full_like(depth, np.nan), camera.intrinsics(), _looking_down(0.9))
+    with pytest.raises(InvalidInputError, match="at least one depth frame"):
+        heightmap_from_frames([], CONTAINER)
+    with pytest.raises(InvalidInputError, match="depth image 1 has only 0% valid"):
+        heightmap_from_frames([frame, blind], CONTAINER)
+    with pytest.raises(InvalidInputError, match="2 point sets for 1 depth frames"):
+        heightmap_from_frames([frame], CONTAINER, points=[frame.image_points(CONTAINER)] * 2)
+    with pytest.raises(InvalidInputError, match="camera views"):
+        CameraSpec(views=())
+    two = heightmap_from_frames([frame, frame], CONTAINER)
+    np.testing.assert_allclose(two.heightmap, 0.1, atol=1e-6)

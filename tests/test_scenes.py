@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from planner.container import ContainerSpec
-from twin.cell import HOME_QPOS, Cell, build_cell
+from twin.camera import ScanCamera
+from twin.cell import HOME_QPOS, CameraSpec, Cell, build_cell
+from twin.robot import SCAN_QPOS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,3 +91,19 @@ def test_scan_camera_renders_the_empty_container_floor() -> None:
     np.testing.assert_allclose(centre, expected, atol=0.003)
     assert depth.min() < expected - 0.25  # the rims are closer than the floor
     assert rgb.std() > 5  # an image with content, not a blank frame
+
+
+def test_every_scan_view_sees_the_empty_container_clear_of_the_parked_arm() -> None:
+    camera = CameraSpec(views=((0.0, 0.0), (-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1)))
+    cell = build_cell(camera=camera)
+    model = cell.spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    data.qpos[:7] = SCAN_QPOS
+    mujoco.mj_forward(model, data)
+    with ScanCamera(cell, model) as cameras:
+        frames = cameras.frames(data)
+        scan = cameras.scan(data)
+    assert len(frames) == 5 and len({f.T_container_camera[0, 3] for f in frames}) == 3
+    assert scan.observed.all()
+    np.testing.assert_allclose(scan.heightmap, 0.0, atol=1e-3)

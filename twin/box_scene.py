@@ -13,9 +13,9 @@ import mujoco
 import numpy as np
 
 from planner.container import ContainerSpec
-from planner.scan import ScanResult
+from planner.scan import ScanResult, heightmap_from_frames
 from twin.camera import ScanCamera
-from twin.cell import build_cell
+from twin.cell import CameraSpec, build_cell
 
 Box = tuple[float, float, float, float, float]
 
@@ -42,11 +42,11 @@ def box_heightmap(container: ContainerSpec, boxes: Sequence[Box],
     return heights
 
 
-def scan_boxes(container: ContainerSpec, boxes: Sequence[Box],
-               margin: float = 0.0) -> ScanResult:
+def scan_boxes(container: ContainerSpec, boxes: Sequence[Box], margin: float = 0.0,
+               camera: CameraSpec | None = None) -> ScanResult:
     """Renders the cell with ``boxes`` in the container, the arm out of view, and returns
-    the scan (heightmap with ``margin`` [m] as its cell margin)."""
-    cell = build_cell(container)
+    the scan of its ``camera`` (heightmap with ``margin`` [m] as its cell margin)."""
+    cell = build_cell(container, camera=camera)
     origin = cell.T_world_container[:3, 3]
     for k, (x0, y0, x1, y1, top) in enumerate(boxes):
         cell.spec.worldbody.add_geom(
@@ -59,7 +59,5 @@ def scan_boxes(container: ContainerSpec, boxes: Sequence[Box],
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     data.qpos[0] = np.pi / 2  # arm out of view
     mujoco.mj_forward(model, data)
-    with ScanCamera(cell, model) as camera:
-        if margin == 0.0:
-            return camera.scan(data)
-        return camera.frame(data).heightmap(container, cell_margin=margin)
+    with ScanCamera(cell, model) as cameras:
+        return heightmap_from_frames(cameras.frames(data), container, cell_margin=margin)

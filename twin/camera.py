@@ -1,16 +1,16 @@
-"""The cell's top-down depth camera: offscreen rendering and scanning into a heightmap."""
+"""The cell's top-down depth cameras: offscreen rendering and scanning into a heightmap."""
 
 from __future__ import annotations
 
 import mujoco
 import numpy as np
 
-from planner.scan import DepthFrame, ScanResult
-from twin.cell import Cell
+from planner.scan import DepthFrame, ScanResult, heightmap_from_frames
+from twin.cell import Cell, cell_camera_names
 
 
 class ScanCamera:
-    """Renders the scan camera's depth image and turns it into a container heightmap.
+    """Renders the scan cameras' depth images and turns them into a container heightmap.
 
     Owns one ``mujoco.Renderer`` (needs ``MUJOCO_GL=egl`` or ``osmesa`` without a screen);
     call :meth:`close` or use it as a context manager.
@@ -20,6 +20,7 @@ class ScanCamera:
         """Creates the renderer for ``model`` compiled from ``cell``."""
         self.cell = cell
         self.model = model
+        self.names = cell_camera_names(cell.camera)
         self._renderer = mujoco.Renderer(model, cell.camera.height, cell.camera.width)
         self._renderer.enable_depth_rendering()
 
@@ -33,23 +34,28 @@ class ScanCamera:
         """Frees the rendering context."""
         self._renderer.close()
 
-    def depth(self, data: mujoco.MjData) -> np.ndarray:
-        """Depth image ``float32[H, W]`` along the optical axis in [m]."""
-        self._renderer.update_scene(data, camera=Cell.CAMERA)
+    def depth(self, data: mujoco.MjData, name: str = Cell.CAMERA) -> np.ndarray:
+        """Depth image ``float32[H, W]`` of camera ``name`` along its optical axis in [m]."""
+        self._renderer.update_scene(data, camera=name)
         return self._renderer.render().copy()
 
-    def T_container_camera(self, data: mujoco.MjData) -> np.ndarray:
-        """Pose of the camera in the container frame (4x4)."""
+    def T_container_camera(self, data: mujoco.MjData, name: str = Cell.CAMERA) -> np.ndarray:
+        """Pose of camera ``name`` in the container frame (4x4)."""
         T_world_camera = np.eye(4)
-        T_world_camera[:3, :3] = data.cam(Cell.CAMERA).xmat.reshape(3, 3)
-        T_world_camera[:3, 3] = data.cam(Cell.CAMERA).xpos
+        T_world_camera[:3, :3] = data.cam(name).xmat.reshape(3, 3)
+        T_world_camera[:3, 3] = data.cam(name).xpos
         return np.linalg.inv(self.cell.T_world_container) @ T_world_camera
 
-    def frame(self, data: mujoco.MjData) -> DepthFrame:
-        """Renders a depth frame with the camera's intrinsics and pose."""
-        return DepthFrame(self.depth(data), self.cell.camera.intrinsics(),
-                          self.T_container_camera(data))
+    def frame(self, data: mujoco.MjData, name: str = Cell.CAMERA) -> DepthFrame:
+        """Renders a depth frame of camera ``name`` with its intrinsics and pose."""
+        return DepthFrame(self.depth(data, name), self.cell.camera.intrinsics(),
+                          self.T_container_camera(data, name))
+
+    def frames(self, data: mujoco.MjData) -> list[DepthFrame]:
+        """Renders a depth frame of every scan camera."""
+        return [self.frame(data, name) for name in self.names]
 
     def scan(self, data: mujoco.MjData) -> ScanResult:
-        """Renders depth and returns the container heightmap (the arm must be out of view)."""
-        return self.frame(data).heightmap(self.cell.container)
+        """Renders every camera and returns the container heightmap (the arm must be out of
+        view)."""
+        return heightmap_from_frames(self.frames(data), self.cell.container)

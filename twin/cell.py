@@ -28,21 +28,29 @@ HOME_QPOS: tuple[float, ...] = (0.0, 0.0, 0.0, -1.57079, 0.0, 1.57079, -0.7853)
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """Top-down depth camera, like a RealSense D435 at 640 x 480.
+    """Top-down depth camera, like a RealSense D435 at 640 x 480; one or more of them.
 
     Attributes:
         width: image width in [px].
         height: image height in [px].
         fovy_deg: vertical field of view in [deg].
         height_above_rim: camera height above the container rim in [m].
+        views: where the cameras stand, as x, y offsets [m] from the container centre; each
+            looks straight down with these intrinsics (one camera over the centre by
+            default; more see into what one camera's shadows hide).
     """
 
     width: int = 640
     height: int = 480
     fovy_deg: float = 58.0
     height_above_rim: float = 0.60
+    views: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
 
     def __post_init__(self) -> None:
+        if (len(self.views) == 0 or any(len(v) != 2 for v in self.views)
+                or not np.isfinite(np.asarray(self.views, dtype=float)).all()):
+            raise InvalidInputError(f"camera views must be one or more finite (x, y) offsets, "
+                                    f"got {self.views!r}")
         if self.width < 8 or self.height < 8 or not 1.0 < self.fovy_deg < 170.0:
             raise InvalidInputError(
                 f"camera {self.width}x{self.height} px with fovy {self.fovy_deg} deg is invalid"
@@ -100,6 +108,11 @@ class Cell:
     WALL_GEOMS = ("container_wall_x0", "container_wall_x1", "container_wall_y0",
                   "container_wall_y1")
     WRIST_BODIES = ("panda/link5", "panda/link6", "panda/link7")
+
+
+def cell_camera_names(camera: CameraSpec) -> list[str]:
+    """Names of the scan cameras in the model: :attr:`Cell.CAMERA`, then ``_1``, ``_2``..."""
+    return [Cell.CAMERA if k == 0 else f"{Cell.CAMERA}_{k}" for k in range(len(camera.views))]
 
 
 def wrist_collision_geoms(model: mujoco.MjModel) -> list[int]:
@@ -176,8 +189,9 @@ def build_cell(container: ContainerSpec | None = None, layout: CellLayout | None
     T_world_container[:3, 3] = origin
 
     rim = layout.container_floor_z + container.height
-    spec.worldbody.add_camera(name=Cell.CAMERA, pos=[cx, cy, rim + camera.height_above_rim],
-                              quat=[1.0, 0.0, 0.0, 0.0], fovy=camera.fovy_deg)
+    for name, (dx, dy) in zip(cell_camera_names(camera), camera.views, strict=True):
+        spec.worldbody.add_camera(name=name, pos=[cx + dx, cy + dy, rim + camera.height_above_rim],
+                                  quat=[1.0, 0.0, 0.0, 0.0], fovy=camera.fovy_deg)
     spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, camera.width)
     spec.visual.global_.offheight = max(spec.visual.global_.offheight, camera.height)
     key = spec.add_key(name="home")

@@ -22,11 +22,11 @@ from planner.feasibility import apply_placement
 from planner.meshgen import TriangleMesh
 from planner.packer import Proposal
 from planner.placement import Placement
-from planner.scan import ScanResult, fuse_prediction
+from planner.scan import ScanResult, fuse_prediction, heightmap_from_frames
 from planner.shapes import ObjectShape
 from twin.bodies import add_object_body
 from twin.camera import ScanCamera
-from twin.cell import Cell, CellLayout, build_cell
+from twin.cell import CameraSpec, Cell, CellLayout, build_cell
 from twin.nudge import Nudge, NudgeParams, Nudger
 from twin.realisation import Realisation
 from twin.rehearsal import RehearsalParams, candidate_pool, choose_candidate
@@ -58,7 +58,7 @@ class PhysicsExecutor(Settling):
     def __init__(self, objects: Sequence[ObjectModel], container: ContainerSpec | None = None,
                  layout: CellLayout | None = None, params: SettleParams | None = None,
                  record_rate: float = 30.0, rehearsal: RehearsalParams | None = None,
-                 nudge: NudgeParams | None = None) -> None:
+                 nudge: NudgeParams | None = None, camera: CameraSpec | None = None) -> None:
         """Builds the cell with one free body per sequence object.
 
         Args:
@@ -71,6 +71,7 @@ class PhysicsExecutor(Settling):
             rehearsal: how placements are rehearsed before execution (default: on).
             nudge: how placements are centred in the free space the scan shows (default:
                 on, see :mod:`twin.nudge`).
+            camera: the scan cameras (default: one, see :class:`twin.cell.CameraSpec`).
         """
         self.params = params or SettleParams()
         self.rehearsal_params = rehearsal or RehearsalParams()
@@ -78,7 +79,7 @@ class PhysicsExecutor(Settling):
         self._frames: list[np.ndarray] = []
         self._frame_times: list[float] = []
         self.stopwatch = Stopwatch()
-        self.cell: Cell = build_cell(container or ContainerSpec(), layout)
+        self.cell: Cell = build_cell(container or ContainerSpec(), layout, camera)
         spec = self.cell.spec
         apply_physics_options(spec)
         self._before_objects(self.cell)
@@ -152,11 +153,11 @@ class PhysicsExecutor(Settling):
         """Renders and back-projects the depth camera (timed as ``render``); the nudger
         keeps its points."""
         with self.stopwatch.measure("render"):
-            frame = self.camera.frame(self.data)
-            points = frame.image_points(self.cell.container)
-            self.nudger.observe(points.cloud)
-            return frame.heightmap(self.cell.container, points,
-                                   cell_margin=self.nudger.params.cell_margin)
+            frames = self.camera.frames(self.data)
+            points = [frame.image_points(self.cell.container) for frame in frames]
+            self.nudger.observe(np.concatenate([p.cloud for p in points]))
+            return heightmap_from_frames(frames, self.cell.container, points=points,
+                                         cell_margin=self.nudger.params.cell_margin)
 
     def _nudged(self, index: int, placement: Placement) -> Placement | None:
         """``placement`` centred in the scanned free space (:mod:`twin.nudge`), or None when

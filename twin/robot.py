@@ -29,7 +29,7 @@ from planner.episode import ExecutionOutcome
 from planner.packer import Proposal
 from planner.placement import Placement
 from planner.shapes import ObjectShape
-from twin.cell import ARM_JOINTS, HOME_QPOS, Cell, CellLayout, wrist_collision_geoms
+from twin.cell import ARM_JOINTS, HOME_QPOS, CameraSpec, Cell, CellLayout, wrist_collision_geoms
 from twin.ik import ArmIK, UnreachableError, tool_target
 from twin.motion import ArmController
 from twin.nudge import NudgeParams
@@ -83,15 +83,16 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
                  layout: CellLayout | None = None, settle: SettleParams | None = None,
                  params: RobotParams | None = None,
                  rehearsal: RehearsalParams | None = None,
-                 nudge: NudgeParams | None = None) -> None:
-        """Builds the cell, the arm-only IK model, suction welds and the controller."""
+                 nudge: NudgeParams | None = None, camera: CameraSpec | None = None) -> None:
+        """Builds the cell, the arm-only IK model, suction welds and the controller
+        (arguments as :class:`twin.physics.PhysicsExecutor`'s)."""
         self.robot = params or RobotParams()
         self._arm_wall_contacts = 0
         self._max_load = 0.0
         self._carrying = False  # vacuum checked from the lift to the start of the descent
         self._wall_mask = self._arm_mask = np.zeros(0, dtype=bool)  # per geom, set below
         super().__init__(objects, container, layout, settle, self.robot.record_rate, rehearsal,
-                         nudge)
+                         nudge, camera)
         self._wall_mask = np.zeros(self.model.ngeom, dtype=bool)
         self._wall_mask[[self.model.geom(n).id for n in Cell.WALL_GEOMS]] = True
         tool = self.model.body(TOOL_BODY).id
