@@ -15,7 +15,7 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.surface import surface_crossings
-from planner.visibility import fill_unobserved, visibility_bound
+from planner.visibility import fill_unobserved, seen_past, visibility_bound
 
 _WALL_BAND = 0.0015  # [m] points this close to a wall plane are wall, not contents
 
@@ -173,7 +173,8 @@ def heightmap_from_frames(frames: Sequence[DepthFrame], container: ContainerSpec
     np.maximum.at(heights, (ix, iy), z)
     observed = np.isfinite(heights)
     if interpolate:
-        found = [surface_crossings(p, container) for p in points]
+        found = [_uncontradicted(surface_crossings(p, container), frames, k, container)
+                 for k, p in enumerate(points)]
         crossings = np.concatenate([f[0] for f in found])
         cx, cy = np.concatenate([f[1] for f in found]), np.concatenate([f[2] for f in found])
         np.maximum.at(heights, (cx, cy), crossings[:, 2])
@@ -189,6 +190,20 @@ def heightmap_from_frames(frames: Sequence[DepthFrame], container: ContainerSpec
                                                        bound))
     heightmap = np.clip(heights, 0.0, container.height).astype(np.float32)
     return ScanResult(heightmap=heightmap, observed=observed, valid_fraction=min(fractions))
+
+
+def _uncontradicted(crossings: tuple[np.ndarray, np.ndarray, np.ndarray],
+                    frames: Sequence[DepthFrame], index: int, container: ContainerSpec
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frame ``index``'s surface crossings without those another camera saw past (where the
+    surface between two pixels was not a straight segment, e.g. the foot of a wall seen at
+    a slant)."""
+    points, ix, iy = crossings
+    keep = np.ones(len(points), dtype=bool)
+    for k, frame in enumerate(frames):
+        if k != index:
+            keep &= ~seen_past(points, frame, container.cell_z)
+    return points[keep], ix[keep], iy[keep]
 
 
 def _checked(frame: DepthFrame, min_valid_fraction: float, index: int, count: int) -> float:

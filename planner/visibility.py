@@ -55,6 +55,25 @@ def probe_states(frame: DepthFrame, container: ContainerSpec, cells: np.ndarray)
     return states
 
 
+def seen_past(points: np.ndarray, frame: DepthFrame, tolerance: float) -> np.ndarray:
+    """``bool[N]``: ``frame``'s camera saw a surface more than ``tolerance`` [m] behind each
+    of ``points`` (``[N, 3]`` container frame) along its pixel's ray: the point is empty
+    space. False for points outside the image, behind the camera or on invalid pixels."""
+    h, w = frame.depth.shape
+    k = frame.intrinsics
+    rotation, origin = frame.T_container_camera[:3, :3], frame.T_container_camera[:3, 3]
+    camera = (points - origin) @ rotation
+    distance = -camera[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.floor(camera[:, 0] / distance * k[0, 0] + k[0, 2])
+        v = np.floor(k[1, 2] - camera[:, 1] / distance * k[1, 1])
+    in_image = (distance > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    seen = np.full(len(points), np.nan)
+    seen[in_image] = frame.depth[v[in_image].astype(np.int64), u[in_image].astype(np.int64)]
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(seen) & (seen > distance + tolerance)
+
+
 def visibility_bound(frames: Sequence[DepthFrame], container: ContainerSpec,
                      cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Highest height in each selected cell hidden behind a surface every camera saw.

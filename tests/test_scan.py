@@ -8,6 +8,7 @@ import pytest
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.scan import DepthFrame, fuse_prediction, heightmap_from_depth, heightmap_from_frames
+from planner.visibility import seen_past
 from twin.box_scene import SCAN_SCENE, box_heightmap, scan_boxes
 from twin.cell import CameraSpec
 
@@ -165,3 +166,19 @@ def test_frames_must_come_with_matching_points_and_valid_depth() -> None:
         CameraSpec(views=())
     two = heightmap_from_frames([frame, frame], CONTAINER)
     np.testing.assert_allclose(two.heightmap, 0.1, atol=1e-6)
+
+
+def test_a_camera_sees_past_points_in_front_of_the_surface_it_saw() -> None:
+    camera = CameraSpec()
+    depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)  # floor at 0.1
+    depth[:, :10] = np.nan
+    frame = DepthFrame(depth, camera.intrinsics(), _looking_down(0.9))
+    points = np.array([[0.16, 0.16, 0.15],  # 5 cm above the floor: empty space
+                       [0.16, 0.16, 0.101],  # on the floor, within the tolerance
+                       [0.16, 0.16, 0.05],  # under the floor: hidden
+                       [0.16, 0.16, 0.95]])  # behind the camera
+    np.testing.assert_array_equal(seen_past(points, frame, 0.002), [True, False, False, False])
+    k = camera.intrinsics()
+    x = CONTAINER.width / 2 + (5.5 - k[0, 2]) / k[0, 0] * 0.75  # pixel column 5, 0.75 m deep
+    invalid = np.array([x, CONTAINER.depth / 2, 0.15])
+    assert not seen_past(invalid[None], frame, 0.002)[0]  # falls on an invalid pixel
