@@ -65,7 +65,5 @@ def surface_crossings(points: ImagePoints, container: ContainerSpec
                     cells.append(np.stack([along_index, across_index], axis=1))
                 else:
                     cells.append(np.stack([across_index, along_index], axis=1))
-    if not found:
-        return np.empty((0, 3)), np.empty(0, np.int64), np.empty(0, np.int64)
     ij = np.concatenate(cells)
     return np.concatenate(found), ij[:, 0], ij[:, 1]

@@ -182,3 +182,36 @@ def test_a_camera_sees_past_points_in_front_of_the_surface_it_saw() -> None:
     x = CONTAINER.width / 2 + (5.5 - k[0, 2]) / k[0, 0] * 0.75  # pixel column 5, 0.75 m deep
     invalid = np.array([x, CONTAINER.depth / 2, 0.15])
     assert not seen_past(invalid[None], frame, 0.002)[0]  # falls on an invalid pixel
+
+
+def _roof_depth(camera: CameraSpec, pose: np.ndarray, slope: float) -> np.ndarray:
+    """Depth image of a roof over the whole container: ``z = 0.05 + slope * min(x, W - x)``,
+    its ridge along y under the camera, computed ray by ray."""
+    k = camera.intrinsics()
+    u = np.broadcast_to(np.arange(camera.width) + 0.5, (camera.height, camera.width))
+    rx, rz = (u - k[0, 2]) / k[0, 0], -1.0  # ray direction in the container frame (x, ., z)
+    ox, oz = pose[0, 3], pose[2, 3]
+    w = CONTAINER.width
+    # z = 0.05 + slope * x on the near side, 0.05 + slope * (w - x) on the far side
+    t_left = (0.05 + slope * ox - oz) / (rz - slope * rx)
+    t_right = (0.05 + slope * (w - ox) - oz) / (rz + slope * rx)
+    return np.where(ox + t_left * rx <= w / 2, t_left, t_right).astype(np.float32)
+
+
+def test_steep_flanks_count_up_to_the_cell_side() -> None:
+    """On a 56 deg roof the pixels inside a cell stop up to a pixel short of its higher side,
+    2.5 mm lower at this slope; the surface between pixels gives the side's height."""
+    camera, pose, slope = CameraSpec(), _looking_down(0.9), 1.5
+    depth = _roof_depth(camera, pose, slope)
+    edges = np.arange(CONTAINER.nx) * CONTAINER.cell_xy
+    near = np.minimum(np.minimum(edges + CONTAINER.cell_xy, CONTAINER.width / 2),
+                      CONTAINER.width - edges)  # each cell's point nearest the ridge
+    truth = np.broadcast_to((0.05 + slope * near)[:, None], CONTAINER.grid_shape)
+    scan = heightmap_from_depth(depth, camera.intrinsics(), pose, CONTAINER)
+    pixels = heightmap_from_depth(depth, camera.intrinsics(), pose, CONTAINER, interpolate=False)
+    assert (np.abs(scan.heightmap - truth) <= CONTAINER.cell_z).all()
+    off = np.abs(scan.heightmap - truth)
+    assert off[np.r_[:15, 17:32]].max() < 1e-4  # straight flanks: exact
+    assert off.max() < 1.5e-3  # the ridge between two pixels: up to half a pixel's rise
+    assert (np.abs(pixels.heightmap - truth) > CONTAINER.cell_z).mean() > 0.2
+    assert (pixels.heightmap <= truth + 1e-6).all()
