@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from planner.cell_max import cell_max_heights
 
+if TYPE_CHECKING:
+    from twin.physics import PhysicsExecutor
 
-def settled_heightmap(executor, margin: float = 0.0) -> np.ndarray:
+
+def settled_heightmap(executor: PhysicsExecutor, margin: float = 0.0) -> np.ndarray:
     """Each cell's highest point of the objects in the container at their simulated poses.
 
     The objects are their visual meshes (what the camera renders; the hulls of objects
