@@ -31,7 +31,7 @@ from rich.table import Table
 from planner.container import ContainerSpec
 from planner.episode import StepRecord, run_episode
 from planner.packer import PackerConfig
-from planner.scan import heightmap_from_frames
+from planner.scan import ScanResult, heightmap_from_frames
 from planner.sequences import generate_sequences
 from sdfpack.objects import load_object_set
 from sdfpack.twin_setup import twin_executor, twin_shapes
@@ -64,6 +64,7 @@ def main() -> None:
     sequence = twin_shapes(sequence, executor)
     margin = executor.nudger.params.cell_margin
     rows: list[tuple] = []
+    misses: list[tuple[int, int, int]] = []  # per step: all, unseen, seen and low
 
     def measure(record: StepRecord, heightmap: np.ndarray) -> None:
         if record.outcome is None:
@@ -73,15 +74,19 @@ def main() -> None:
         truth, truth_margin = settled_heightmap(executor), settled_heightmap(executor, margin)
         points = [frame.image_points(container) for frame in frames]
 
-        def scan(**options) -> np.ndarray:
-            return heightmap_from_frames(frames, container, points=points, **options).heightmap
+        def scan(**options) -> ScanResult:
+            return heightmap_from_frames(frames, container, points=points, **options)
 
-        pixels, plain = scan(interpolate=False), scan()
-        trimmed = scan(cell_margin=margin)
+        pixels, plain = scan(interpolate=False).heightmap, scan()
+        trimmed = scan(cell_margin=margin).heightmap
+        missed = np.abs(plain.heightmap - truth) > cz
+        misses.append((int(missed.sum()), int((missed & ~plain.observed).sum()),
+                       int((missed & plain.observed & (plain.heightmap < truth)).sum())))
+        pairs = ((pixels, truth), (plain.heightmap, truth), (trimmed, truth_margin),
+                 (heightmap, truth_margin))
         rows.append((record.step, record.placement.object_name,
-                     *(float((np.abs(scan - reference) <= cz).mean()) for scan, reference in (
-                         (pixels, truth), (plain, truth), (trimmed, truth_margin),
-                         (heightmap, truth_margin)))))
+                     *(float((np.abs(estimate - reference) <= cz).mean())
+                       for estimate, reference in pairs)))
 
     try:
         run_episode(sequence, container, PackerConfig(method="sdf"), executor=executor,
@@ -100,6 +105,9 @@ def main() -> None:
     table.add_row(f"steps >= {GOAL:.0%}", *(f"{int((values[:, k] >= GOAL).sum())}/{len(rows)}"
                                              for k in range(values.shape[1])))
     console.print(table)
+    total, unseen, low = np.sum(misses, axis=0)
+    console.print(f"scan misses over {len(misses)} steps: {total} cells, {unseen} of them no "
+                  f"pixel reached, {low} seen and low, {total - unseen - low} seen and high")
 
 
 if __name__ == "__main__":
