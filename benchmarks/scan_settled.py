@@ -1,19 +1,19 @@
 """Scan accuracy on settled twin scenes: the scans of a physics episode against the truth.
 
 Runs one ``physics``-mode episode of the built-in objects and, after every step, compares
-three heightmaps with the analytic heightmap of the settled scene (the visual meshes of the
-objects in the container at their simulated poses, sampled by vertical rays every 0.5 mm,
-highest hit per cell): the plain scan
-of the depth camera, the scan with the twin's cell margin (against the truth of that
-convention), and the heightmap the planner got (the margin scan fused with the planner's
-prediction of the hidden cells). Prints the share of cells within one z cell per step.
+four heightmaps with the analytic heightmap of the settled scene (:mod:`twin.truth`: the
+visual meshes of the objects in the container at their simulated poses, each cell's highest
+point exact over the closed cell): the scan from the pixels alone, the scan (with the
+surface between pixels at the cell sides, what ``heightmap_from_frames`` gives by default),
+the scan with the twin's cell margin (against the truth of that convention), and the
+heightmap the planner got (the margin scan fused with the planner's prediction of the hidden
+cells). Prints the share of cells within one z cell, over the steps, and what kind of cells
+the scan missed. ``--views`` and ``--resolution`` give the cell other cameras.
 
-Measured (seed 0, 26 steps, reference from the visual meshes the camera renders): plain
-scan 92.3 % of the cells within one z cell (2 mm) on average, 4 of 26 steps at >= 98 %.
-Most misses are cells the camera sees where the scan is 2-20 mm lower than the reference:
-on steep curved surfaces (fruit, balls, lying bottles) the cell's highest point lies between
-two pixels (~1.4 mm apart), so the per-cell maximum of the pixels falls short of it by more
-than 2 mm; then cells hidden behind tall objects, filled conservatively (higher).
+Measured (session 6, ``benchmarks/RESULTS.md``): with the twin's one 640x480 camera the scan
+averages 94.7 % (seed 0) and 95.0 % (seed 1), the pixels alone 91.6 % and 89.8 %; about half
+the misses are cells no pixel reached, most of the rest seen cells whose highest part is
+hidden or reaches less than a pixel into the cell. Five views at 1280x960: 98.5 % and 98.9 %.
 
 Run from the repository root (``MUJOCO_GL=egl``; offline also ``MENAGERIE_ROOT``)::
 
