@@ -33,10 +33,11 @@ from planner.episode import StepRecord, run_episode
 from planner.packer import PackerConfig
 from planner.scan import ScanResult, heightmap_from_frames
 from planner.sequences import generate_sequences
+from planner.visibility import in_view
 from sdfpack.objects import load_object_set
 from sdfpack.twin_setup import twin_executor, twin_shapes
 from twin.cell import CameraSpec
-from twin.truth import settled_heightmap
+from twin.truth import settled_heightmap, settled_tops
 
 GOAL = 0.98
 CORNERS = ((-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1))
@@ -65,13 +66,14 @@ def main() -> None:
     margin = executor.nudger.params.cell_margin
     rows: list[tuple] = []
     misses: list[tuple[int, int, int]] = []  # per step: all, unseen, seen and low
+    in_sight: list[tuple[int, int]] = []  # per step: cells whose top a camera sees, within
 
     def measure(record: StepRecord, heightmap: np.ndarray) -> None:
         if record.outcome is None:
             return
         frames = executor.camera.frames(executor.data)
         cz = container.cell_z
-        truth, truth_margin = settled_heightmap(executor), settled_heightmap(executor, margin)
+        (truth, tops), truth_margin = settled_tops(executor), settled_heightmap(executor, margin)
         points = [frame.image_points(container) for frame in frames]
 
         def scan(**options) -> ScanResult:
@@ -80,6 +82,9 @@ def main() -> None:
         pixels, plain = scan(interpolate=False).heightmap, scan()
         trimmed = scan(cell_margin=margin).heightmap
         missed = np.abs(plain.heightmap - truth) > cz
+        seen_top = np.any([in_view(tops.reshape(-1, 3), frame, cz) for frame in frames], axis=0)
+        seen_top = seen_top.reshape(missed.shape)
+        in_sight.append((int(seen_top.sum()), int((seen_top & ~missed).sum())))
         misses.append((int(missed.sum()), int((missed & ~plain.observed).sum()),
                        int((missed & plain.observed & (plain.heightmap < truth)).sum())))
         pairs = ((pixels, truth), (plain.heightmap, truth), (trimmed, truth_margin),
@@ -108,6 +113,10 @@ def main() -> None:
     total, unseen, low = np.sum(misses, axis=0)
     console.print(f"scan misses over {len(misses)} steps: {total} cells, {unseen} of them no "
                   f"pixel reached, {low} seen and low, {total - unseen - low} seen and high")
+    sighted, within = np.sum(in_sight, axis=0)
+    cells = len(in_sight) * container.nx * container.ny
+    console.print(f"cells whose highest point a camera sees: {sighted / cells:.1%} of all; "
+                  f"the scan is within one z cell on {within / sighted:.2%} of them")
 
 
 if __name__ == "__main__":

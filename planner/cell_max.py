@@ -33,7 +33,19 @@ def cell_max_heights(vertices: np.ndarray, faces: np.ndarray, size: tuple[int, i
         ``float64[size]`` heights [m]; ``-inf`` where no part of the mesh is over the cell.
         Parts of the mesh outside the grid are ignored.
     """
+    return cell_max_points(vertices, faces, size, cell, margin)[0]
+
+
+def cell_max_points(vertices: np.ndarray, faces: np.ndarray, size: tuple[int, int],
+                    cell: float, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`cell_max_heights` and where each cell's highest point is.
+
+    Returns:
+        ``float64[size]`` heights [m] (``-inf`` where the mesh is not over the cell) and
+        ``float64[*size, 3]`` the highest points [m] (NaN there).
+    """
     top = np.full(size[0] * size[1], -np.inf)
+    where = np.full((size[0] * size[1], 3), np.nan)
     tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
     lo = np.floor((tri[:, :, :2].min(axis=1) - _TOL) / cell).astype(np.int64)
     hi = np.floor((tri[:, :, :2].max(axis=1) + _TOL) / cell).astype(np.int64)
@@ -42,23 +54,35 @@ def cell_max_heights(vertices: np.ndarray, faces: np.ndarray, size: tuple[int, i
     for part in pair_chunks(counts):
         item, i, j = box_pairs(lo[part], hi[part])
         if item.size:
-            z = _max_over_cells(tri[part][item], i * cell + margin, j * cell + margin,
-                                cell - 2.0 * margin)
-            np.maximum.at(top, i * size[1] + j, z)
-    return top.reshape(size)
+            points = _max_over_cells(tri[part][item], i * cell + margin, j * cell + margin,
+                                     cell - 2.0 * margin)
+            index = i * size[1] + j
+            order = np.argsort(points[:, 2], kind="stable")
+            index, points = index[order], points[order]
+            cells, last = np.unique(index[::-1], return_index=True)  # each cell's highest
+            points = points[len(index) - 1 - last]
+            higher = points[:, 2] > top[cells]
+            top[cells[higher]] = points[higher, 2]
+            where[cells[higher]] = points[higher]
+    return top.reshape(size), where.reshape(*size, 3)
 
 
 def _max_over_cells(t: np.ndarray, x0: np.ndarray, y0: np.ndarray, cell: float) -> np.ndarray:
-    """Per pair, the highest point of triangle ``t[k]`` over the cell at ``(x0[k], y0[k])``
-    (``-inf`` where they do not meet)."""
+    """Per pair, the highest point ``[x, y, z]`` of triangle ``t[k]`` over the cell at
+    ``(x0[k], y0[k])`` (z ``-inf`` where they do not meet)."""
     x1, y1 = x0 + cell, y0 + cell
-    best = np.full(len(t), -np.inf)
+    best = np.full((len(t), 3), np.nan)
+    best[:, 2] = -np.inf
 
     def inside(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return ((x >= x0 - _TOL) & (x <= x1 + _TOL) & (y >= y0 - _TOL) & (y <= y1 + _TOL))
 
+    def keep(ok: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> None:
+        better = ok & (z > best[:, 2])
+        best[better] = np.stack([x, y, z], axis=1)[better]
+
     for k in range(3):  # vertices inside the cell
-        best = np.where(inside(t[:, k, 0], t[:, k, 1]), np.maximum(best, t[:, k, 2]), best)
+        keep(inside(t[:, k, 0], t[:, k, 1]), t[:, k, 0], t[:, k, 1], t[:, k, 2])
     for k in range(3):  # edges crossing a cell side
         a, b = t[:, k], t[:, (k + 1) % 3]
         d = b - a
@@ -69,7 +93,7 @@ def _max_over_cells(t: np.ndarray, x0: np.ndarray, y0: np.ndarray, cell: float) 
                     p = a + s[:, None] * d
                 p[:, axis] = side
                 ok = np.isfinite(s) & (s >= 0.0) & (s <= 1.0) & inside(p[:, 0], p[:, 1])
-                best = np.where(ok, np.maximum(best, p[:, 2]), best)
+                keep(ok, p[:, 0], p[:, 1], p[:, 2])
     e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
     det = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]
     proper = np.abs(det) > 1e-18  # vertical triangles: their edges gave every candidate
@@ -79,6 +103,5 @@ def _max_over_cells(t: np.ndarray, x0: np.ndarray, y0: np.ndarray, cell: float) 
         u = (px * e2[:, 1] - e2[:, 0] * py) / safe
         v = (e1[:, 0] * py - px * e1[:, 1]) / safe
         ok = proper & (u >= -1e-9) & (v >= -1e-9) & (u + v <= 1.0 + 1e-9)
-        z = t[:, 0, 2] + u * e1[:, 2] + v * e2[:, 2]
-        best = np.where(ok, np.maximum(best, z), best)
+        keep(ok, cx, cy, t[:, 0, 2] + u * e1[:, 2] + v * e2[:, 2])
     return best

@@ -33,23 +33,14 @@ def probe_states(frame: DepthFrame, container: ContainerSpec, cells: np.ndarray)
     along its pixel's ray.
     """
     ix, iy = np.nonzero(cells)
-    h, w = frame.depth.shape
-    k = frame.intrinsics
     xy = (np.stack([ix, iy], axis=1)[:, None, :] + _COLUMN_SAMPLES[None]) * container.cell_xy
     z = (np.arange(container.nz) + 0.5) * container.cell_z
     points = np.concatenate([np.broadcast_to(xy[:, :, None, :], (*xy.shape[:2], z.size, 2)),
                              np.broadcast_to(z[None, None, :, None], (*xy.shape[:2], z.size, 1))],
                             axis=-1)  # [cells, samples, nz, 3] in the container frame
-    rotation, origin = frame.T_container_camera[:3, :3], frame.T_container_camera[:3, 3]
-    camera = (points - origin) @ rotation  # container -> camera frame
-    distance = -camera[..., 2]  # along the optical axis
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.floor(camera[..., 0] / distance * k[0, 0] + k[0, 2])
-        v = np.floor(k[1, 2] - camera[..., 1] / distance * k[1, 1])
-    in_image = (distance > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    seen = np.full(distance.shape, np.nan)
-    seen[in_image] = frame.depth[v[in_image].astype(np.int64), u[in_image].astype(np.int64)]
-    valid = np.isfinite(seen) & (seen > 0)
+    seen, distance = _seen_along_rays(points.reshape(-1, 3), frame)
+    seen, distance = seen.reshape(points.shape[:-1]), distance.reshape(points.shape[:-1])
+    valid = np.isfinite(seen)
     states = np.full(distance.shape, UNKNOWN, dtype=np.int8)
     states[valid] = np.where(seen[valid] < distance[valid] - container.cell_z, HIDDEN, FREE)
     return states
@@ -59,6 +50,23 @@ def seen_past(points: np.ndarray, frame: DepthFrame, tolerance: float) -> np.nda
     """``bool[N]``: ``frame``'s camera saw a surface more than ``tolerance`` [m] behind each
     of ``points`` (``[N, 3]`` container frame) along its pixel's ray: the point is empty
     space. False for points outside the image, behind the camera or on invalid pixels."""
+    seen, distance = _seen_along_rays(points, frame)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(seen) & (seen > distance + tolerance)
+
+
+def in_view(points: np.ndarray, frame: DepthFrame, tolerance: float) -> np.ndarray:
+    """``bool[N]``: nothing ``frame``'s camera saw lies more than ``tolerance`` [m] in front
+    of each of ``points`` (``[N, 3]`` container frame): the camera sees the point. False
+    for points outside the image, behind the camera or on invalid pixels."""
+    seen, distance = _seen_along_rays(points, frame)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(seen) & (seen >= distance - tolerance)
+
+
+def _seen_along_rays(points: np.ndarray, frame: DepthFrame) -> tuple[np.ndarray, np.ndarray]:
+    """Per point the depth ``frame`` saw on its pixel (NaN outside the image, behind the
+    camera or on an invalid pixel) and the point's own depth along the optical axis [m]."""
     h, w = frame.depth.shape
     k = frame.intrinsics
     rotation, origin = frame.T_container_camera[:3, :3], frame.T_container_camera[:3, 3]
@@ -71,7 +79,8 @@ def seen_past(points: np.ndarray, frame: DepthFrame, tolerance: float) -> np.nda
     seen = np.full(len(points), np.nan)
     seen[in_image] = frame.depth[v[in_image].astype(np.int64), u[in_image].astype(np.int64)]
     with np.errstate(invalid="ignore"):
-        return np.isfinite(seen) & (seen > distance + tolerance)
+        seen[~(seen > 0)] = np.nan
+    return seen, distance
 
 
 def visibility_bound(frames: Sequence[DepthFrame], container: ContainerSpec,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from planner.cell_max import cell_max_heights
+from planner.cell_max import cell_max_heights, cell_max_points
 from planner.container import ContainerSpec
 from planner.rasterize import ray_heights
 from twin.box_scene import SCAN_SCENE, box_heightmap
@@ -58,3 +58,17 @@ def test_vertical_faces_and_slivers_count() -> None:
     heights = cell_max_heights(sliver.vertices, sliver.faces, (3, 3), CELL)
     np.testing.assert_allclose(heights[:2, :2], 0.05)
     assert np.isinf(heights[2]).all()
+
+
+def test_each_cells_highest_point_is_on_the_mesh_and_in_the_cell() -> None:
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.035)
+    centre = np.array([0.0503, 0.0517, 0.035])
+    heights, points = cell_max_points(sphere.vertices + centre, sphere.faces, (10, 10), CELL)
+    hit = np.isfinite(heights)
+    np.testing.assert_array_equal(np.isfinite(points[..., 0]), hit)
+    np.testing.assert_allclose(points[hit][:, 2], heights[hit])
+    radius = np.linalg.norm(points[hit] - centre, axis=1)
+    assert radius.max() <= 0.035 + 1e-9 and radius.min() > 0.034  # on the faceted sphere
+    cells = np.stack(np.nonzero(hit), axis=1) * CELL
+    offset = points[hit][:, :2] - cells
+    assert offset.min() >= -1e-9 and offset.max() <= CELL + 1e-9

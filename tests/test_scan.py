@@ -8,7 +8,7 @@ import pytest
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.scan import DepthFrame, fuse_prediction, heightmap_from_depth, heightmap_from_frames
-from planner.visibility import seen_past
+from planner.visibility import in_view, seen_past
 from twin.box_scene import SCAN_SCENE, box_heightmap, scan_boxes
 from twin.cell import CameraSpec
 
@@ -168,7 +168,7 @@ def test_frames_must_come_with_matching_points_and_valid_depth() -> None:
     np.testing.assert_allclose(two.heightmap, 0.1, atol=1e-6)
 
 
-def test_a_camera_sees_past_points_in_front_of_the_surface_it_saw() -> None:
+def test_a_camera_sees_past_points_in_front_of_the_surface_it_saw_and_sees_them() -> None:
     camera = CameraSpec()
     depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)  # floor at 0.1
     depth[:, :10] = np.nan
@@ -178,10 +178,12 @@ def test_a_camera_sees_past_points_in_front_of_the_surface_it_saw() -> None:
                        [0.16, 0.16, 0.05],  # under the floor: hidden
                        [0.16, 0.16, 0.95]])  # behind the camera
     np.testing.assert_array_equal(seen_past(points, frame, 0.002), [True, False, False, False])
+    np.testing.assert_array_equal(in_view(points, frame, 0.002), [True, True, False, False])
     k = camera.intrinsics()
     x = CONTAINER.width / 2 + (5.5 - k[0, 2]) / k[0, 0] * 0.75  # pixel column 5, 0.75 m deep
     invalid = np.array([x, CONTAINER.depth / 2, 0.15])
     assert not seen_past(invalid[None], frame, 0.002)[0]  # falls on an invalid pixel
+    assert not in_view(invalid[None], frame, 0.002)[0]
 
 
 def _roof_depth(camera: CameraSpec, pose: np.ndarray, slope: float) -> np.ndarray:

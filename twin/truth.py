@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.cell_max import cell_max_heights
+from planner.cell_max import cell_max_points
 
 if TYPE_CHECKING:
     from twin.physics import PhysicsExecutor
@@ -26,9 +26,22 @@ def settled_heightmap(executor: PhysicsExecutor, margin: float = 0.0) -> np.ndar
     Returns:
         ``float64[nx, ny]`` heights [m], clipped to the container.
     """
+    return settled_tops(executor, margin)[0]
+
+
+def settled_tops(executor: PhysicsExecutor, margin: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`settled_heightmap` and where each cell's highest point is.
+
+    Returns:
+        ``float64[nx, ny]`` heights [m] and ``float64[nx, ny, 3]`` the highest points in the
+        container frame [m]: on the floor at the cell centre where no object is over it.
+    """
     container = executor.cell.container
     inverse = np.linalg.inv(executor.cell.T_world_container)
     top = np.zeros(container.grid_shape)
+    centres = (np.stack(np.indices(container.grid_shape), axis=-1) + 0.5) * container.cell_xy
+    where = np.concatenate([centres, np.zeros((*container.grid_shape, 1))], axis=-1)
     for index in executor.snapshot()["sim_placed"]:  # the objects in the container
         body = executor.data.body(executor.bodies[index])
         rotation = inverse[:3, :3] @ body.xmat.reshape(3, 3)
@@ -36,7 +49,8 @@ def settled_heightmap(executor: PhysicsExecutor, margin: float = 0.0) -> np.ndar
         obj = executor.objects[index]
         for mesh in (obj.hulls if obj.visual is None else (obj.visual,)):
             v = np.asarray(mesh.vertices) @ rotation.T + offset
-            top = np.maximum(top, cell_max_heights(v, np.asarray(mesh.faces),
-                                                   container.grid_shape, container.cell_xy,
-                                                   margin))
-    return np.clip(top, 0.0, container.height)
+            heights, points = cell_max_points(v, np.asarray(mesh.faces), container.grid_shape,
+                                              container.cell_xy, margin)
+            higher = heights > top
+            top[higher], where[higher] = heights[higher], points[higher]
+    return np.clip(top, 0.0, container.height), where
