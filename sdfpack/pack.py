@@ -26,6 +26,7 @@ from sdfpack.resume import open_run, resumed_args, write_trajectory
 from sdfpack.twin_setup import (
     TWIN_CLEARANCE,
     body_records,
+    twin_camera,
     twin_clearance,
     twin_executor,
     twin_shapes,
@@ -67,6 +68,11 @@ def add_pack_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-nudge", dest="nudge", action="store_false",
                         help="physics/robot: execute grid poses without centring them in "
                              "the free space the scan shows")
+    parser.add_argument("--camera", default=None, metavar="WxH",
+                        help="physics/robot: scan camera image size (default 640x480)")
+    parser.add_argument("--camera-views", default=None, metavar="X,Y[;X,Y...]",
+                        help="physics/robot: scan cameras' offsets from the container centre "
+                             "in metres, all looking down (default 0,0: one camera)")
     parser.add_argument("--view", action="store_true", help="stream the run to the web viewer")
     parser.add_argument("--video", default=None, help="also record the run to this .mp4 or .gif")
     parser.add_argument("--host", default="127.0.0.1", help="viewer address (with --view)")
@@ -191,14 +197,15 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
         raise InvalidInputError(f"--video '{args.video}' must end in .mp4 or .gif")
     if args.max_objects is not None and args.max_objects < 1:
         raise InvalidInputError(f"--max-objects must be positive, got {args.max_objects}")
-    twin_clearance(args)  # a bad --clearance fails before the cell is built
+    twin_clearance(args)  # a bad --clearance or camera fails before the cell is built
+    camera = twin_camera(args)
     container = ContainerSpec.parse(args.container)
     config = PackerConfig(method=args.method, order=args.order, buffer_size=args.buffer)
     loaded = load_object_set(args.objects, container)
     for warning in loaded.warnings:
         console.print(f"[yellow]warning:[/] {warning}")
     sequence = _sequence(args, loaded.shapes)
-    executor = twin_executor(args, container, sequence, console)
+    executor = twin_executor(args, container, sequence, console, camera)
     if executor is not None:
         sequence = twin_shapes(sequence, executor, twin_clearance(args))
     meta = _meta(args, container, config, sequence)
@@ -206,6 +213,7 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
         meta["rehearsal"] = asdict(executor.rehearsal_params)
         meta["nudge"] = asdict(executor.nudger.params)
         meta["clearance"] = twin_clearance(args)
+        meta["camera"] = asdict(executor.cell.camera)
         meta["bodies"] = body_records(executor)
         meta["T_world_container"] = executor.cell.T_world_container.tolist()
     writer, start = open_run(args, meta, executor)

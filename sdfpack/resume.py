@@ -28,6 +28,10 @@ def resumed_args(args: argparse.Namespace) -> argparse.Namespace:
                    "nudge": run.get("nudge", {}).get("enabled", False),
                    "scan_margin": run.get("nudge", {}).get("scan_margin", 0.0),
                    "clearance": 1000 * run.get("clearance", 0.004)}
+        camera = run.get("camera")  # runs before camera options: the default camera
+        if camera is not None:
+            resumed["camera"] = f"{camera['width']}x{camera['height']}"
+            resumed["camera_views"] = ";".join(f"{x!r},{y!r}" for x, y in camera["views"])
     except (KeyError, TypeError) as exc:
         raise RunDirError(f"run '{args.out}' lacks the settings to resume it: {exc}") from None
     return argparse.Namespace(**{**vars(args), **resumed})

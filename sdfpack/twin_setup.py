@@ -107,6 +107,36 @@ def twin_clearance(args: argparse.Namespace) -> float:
     return mm / 1000.0
 
 
+def twin_camera(args: argparse.Namespace) -> CameraSpec:
+    """The scan cameras of a twin run: ``--camera WxH`` [px] and ``--camera-views X,Y;...``,
+    the cameras' offsets from the container centre [m] (default one 640x480 camera over
+    the centre).
+
+    Raises:
+        InvalidInputError: a malformed or implausible size or view.
+    """
+    from twin.cell import CameraSpec
+
+    size = getattr(args, "camera", None) or "640x480"
+    views = getattr(args, "camera_views", None) or "0,0"
+    try:
+        width, height = (int(v) for v in size.lower().split("x"))
+    except ValueError:
+        raise InvalidInputError(f"--camera must be WxH in pixels, got '{size}'") from None
+    if not (8 <= width <= 4096 and 8 <= height <= 4096):
+        raise InvalidInputError(f"--camera {size}: each side must be 8-4096 pixels")
+    try:
+        offsets = tuple((float(x), float(y)) for x, y in
+                        (view.split(",") for view in views.split(";")))
+    except ValueError:
+        raise InvalidInputError(f"--camera-views must be X,Y[;X,Y...] in metres, got "
+                                f"'{views}'") from None
+    if not all(abs(c) <= 0.5 for view in offsets for c in view):  # NaN fails too
+        raise InvalidInputError(f"--camera-views {views}: offsets must be within 0.5 m of "
+                                f"the container centre")
+    return CameraSpec(width=width, height=height, views=offsets)
+
+
 def twin_shapes(sequence: list[ObjectShape], executor,
                 clearance: float = TWIN_CLEARANCE) -> list[ObjectShape]:
     """The sequence's shapes rasterised again from the twin's collision hulls with

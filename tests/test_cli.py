@@ -78,6 +78,10 @@ def test_pack_replays_a_sequence_file_case(tmp_path: Path) -> None:
         (["--sequence", "/nonexistent/seq.json:0"], "does not exist"),
         (["--clearance", "-1"], "--clearance must be in [0, 50) mm"),
         (["--clearance", "nan"], "--clearance must be in [0, 50) mm"),
+        (["--camera", "640"], "--camera must be WxH in pixels"),
+        (["--camera", "4x4"], "each side must be 8-4096 pixels"),
+        (["--camera-views", "0,0;0.1"], "--camera-views must be X,Y[;X,Y...] in metres"),
+        (["--camera-views", "0,0;0.9,0"], "within 0.5 m of the container centre"),
     ],
 )
 def test_bad_input_gives_one_line_error_and_status_2(tmp_path: Path, args: list[str],

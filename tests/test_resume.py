@@ -92,3 +92,21 @@ def test_a_run_recorded_before_the_scan_margin_resumes_without_it(tmp_path: Path
     run["nudge"] = {"enabled": True, "scan_margin": 0.002}
     (run_dir / "run.json").write_text(json.dumps(run))
     assert nudge_params(resumed_args(argparse.Namespace(out=run_dir))).cell_margin == 0.002
+
+
+def test_a_run_with_several_cameras_records_and_resumes_them(tmp_path: Path) -> None:
+    import argparse
+
+    from sdfpack.resume import resumed_args
+    from sdfpack.twin_setup import twin_camera
+
+    run_dir = tmp_path / "cams"
+    assert main(["pack", "--mode", "physics", "--max-objects", "2", "--camera", "320x240",
+                 "--camera-views", "0,0;0.1,-0.1", "--out", str(run_dir)]) == 0
+    camera = read_run(run_dir).run["camera"]
+    assert (camera["width"], camera["height"]) == (320, 240)
+    assert camera["views"] == [[0.0, 0.0], [0.1, -0.1]]
+    assert all(s["success"] for s in read_run(run_dir).steps)
+    _crash_after(run_dir, 1)
+    spec = twin_camera(resumed_args(argparse.Namespace(out=run_dir, resume=True)))
+    assert (spec.width, spec.height, spec.views) == (320, 240, ((0.0, 0.0), (0.1, -0.1)))
