@@ -15,19 +15,21 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.surface import surface_crossings
-from planner.visibility import fill_unobserved, seen_past, visibility_bound
+from planner.visibility import fill_unobserved, past_by, visibility_bound
 
 _WALL_BAND = 0.0015  # [m] points this close to a wall plane are wall, not contents
 
 
 @dataclass(frozen=True)
 class ScanResult:
-    """A heightmap made from one depth image.
+    """A heightmap made from the depth images of one or more cameras.
 
     Attributes:
         heightmap: ``float32[nx, ny]`` top surface in the container frame in [m].
-        observed: ``bool[nx, ny]`` cells that received at least one depth point.
-        valid_fraction: share of pixels with a finite, positive depth.
+        observed: ``bool[nx, ny]`` cells that received at least one depth point or surface
+            crossing.
+        valid_fraction: share of pixels with a finite, positive depth (the lowest of the
+            frames).
     """
 
     heightmap: np.ndarray
@@ -163,24 +165,23 @@ def heightmap_from_frames(frames: Sequence[DepthFrame], container: ContainerSpec
                                 f"{cell_margin!r}")
     fractions = [_checked(frame, min_valid_fraction, k, len(frames))
                  for k, frame in enumerate(frames)]
+    frames = [DepthFrame(np.asarray(f.depth), np.asarray(f.intrinsics, dtype=float),
+                         np.asarray(f.T_container_camera, dtype=float)) for f in frames]
     if points is None:
         points = [frame.image_points(container) for frame in frames]
-    clouds = [p.cloud for p in points]
-    x, y, z = np.concatenate(clouds).T if clouds else np.empty((3, 0))
+    x, y, z = np.concatenate([p.cloud for p in points]).T
     ix = np.minimum((x / container.cell_xy).astype(np.int64), container.nx - 1)
     iy = np.minimum((y / container.cell_xy).astype(np.int64), container.ny - 1)
     heights = np.full(container.grid_shape, -np.inf)
     np.maximum.at(heights, (ix, iy), z)
-    observed = np.isfinite(heights)
     if interpolate:
-        found = [_uncontradicted(surface_crossings(p, container), frames, k, container)
-                 for k, p in enumerate(points)]
-        crossings = np.concatenate([f[0] for f in found])
-        cx, cy = np.concatenate([f[1] for f in found]), np.concatenate([f[2] for f in found])
+        crossings, cx, cy = _crossings(points, frames, container)
         np.maximum.at(heights, (cx, cy), crossings[:, 2])
-        x, y, z = np.concatenate([np.stack([x, y, z], axis=1), crossings]).T
-        ix, iy = np.concatenate([ix, cx]), np.concatenate([iy, cy])
+    observed = np.isfinite(heights)
     if cell_margin > 0:
+        if interpolate:
+            x, y, z = np.concatenate([np.stack([x, y, z], axis=1), crossings]).T
+            ix, iy = np.concatenate([ix, cx]), np.concatenate([iy, cy])
         heights = _trimmed(heights, x, y, z, ix, iy, container.cell_xy, cell_margin)
 
     if not observed.all():
@@ -192,18 +193,33 @@ def heightmap_from_frames(frames: Sequence[DepthFrame], container: ContainerSpec
     return ScanResult(heightmap=heightmap, observed=observed, valid_fraction=min(fractions))
 
 
-def _uncontradicted(crossings: tuple[np.ndarray, np.ndarray, np.ndarray],
-                    frames: Sequence[DepthFrame], index: int, container: ContainerSpec
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Frame ``index``'s surface crossings without those another camera saw past (where the
-    surface between two pixels was not a straight segment, e.g. the foot of a wall seen at
-    a slant)."""
-    points, ix, iy = crossings
-    keep = np.ones(len(points), dtype=bool)
-    for k, frame in enumerate(frames):
-        if k != index:
-            keep &= ~seen_past(points, frame, container.cell_z)
-    return points[keep], ix[keep], iy[keep]
+def _crossings(points: Sequence[ImagePoints], frames: Sequence[DepthFrame],
+               container: ContainerSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every frame's surface crossings (:func:`planner.surface.surface_crossings`) without
+    those another camera saw past: there the segment between the two pixels cut a corner
+    through the air (the foot of a wall seen at a slant). "Past" means by more than a z
+    cell plus what that camera's nearest pixel already sees past the nearer of the two
+    pixels' own points, which are on the surface: on a steep surface, a pixel centre off
+    the crossing's ray sees a depth that much off.
+
+    Returns:
+        ``float64[2M, 3]`` the crossings [m], each once per cell it counts for, and
+        ``int64[2M]`` those cells' ``ix``, ``iy``.
+    """
+    found, cells_x, cells_y = [], [], []
+    for k, p in enumerate(points):
+        crossings = surface_crossings(p, container)
+        keep = np.ones(len(crossings.points), dtype=bool)
+        for j, other in enumerate(frames):
+            if j != k:
+                off = np.minimum(past_by(crossings.ends[:, 0], other),
+                                 past_by(crossings.ends[:, 1], other))
+                keep &= past_by(crossings.points, other) <= container.cell_z + off
+        kept = crossings.subset(keep)
+        found.append(np.repeat(kept.points, 2, axis=0))
+        cells_x.append(kept.ix.reshape(-1))
+        cells_y.append(kept.iy.reshape(-1))
+    return np.concatenate(found), np.concatenate(cells_x), np.concatenate(cells_y)
 
 
 def _checked(frame: DepthFrame, min_valid_fraction: float, index: int, count: int) -> float:
@@ -216,7 +232,7 @@ def _checked(frame: DepthFrame, min_valid_fraction: float, index: int, count: in
     if (np.asarray(frame.intrinsics).shape != (3, 3)
             or np.asarray(frame.T_container_camera).shape != (4, 4)):
         raise InvalidInputError(f"{name}: intrinsics must be 3x3 and T_container_camera 4x4")
-    rotation = frame.T_container_camera[:3, :3]
+    rotation = np.asarray(frame.T_container_camera, dtype=float)[:3, :3]
     if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
         raise InvalidInputError(f"{name}: T_container_camera does not hold a rotation")
     fraction = float((np.isfinite(depth) & (depth > 0)).mean())

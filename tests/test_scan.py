@@ -186,18 +186,28 @@ def test_a_camera_sees_past_points_in_front_of_the_surface_it_saw_and_sees_them(
     assert not in_view(invalid[None], frame, 0.002)[0]
 
 
-def _roof_depth(camera: CameraSpec, pose: np.ndarray, slope: float) -> np.ndarray:
-    """Depth image of a roof over the whole container: ``z = 0.05 + slope * min(x, W - x)``,
-    its ridge along y under the camera, computed ray by ray."""
+def _roof_depth(camera: CameraSpec, pose: np.ndarray, slope: float,
+                cap: float = np.inf) -> np.ndarray:
+    """Depth image of a roof over the whole container, its ridge along y at the centre:
+    ``z = min(0.05 + slope * min(x, W - x), cap)``, computed ray by ray (the surface is
+    the lowest of three planes, so a ray meets it where it has passed all of them)."""
     k = camera.intrinsics()
     u = np.broadcast_to(np.arange(camera.width) + 0.5, (camera.height, camera.width))
-    rx, rz = (u - k[0, 2]) / k[0, 0], -1.0  # ray direction in the container frame (x, ., z)
+    rx = (u - k[0, 2]) / k[0, 0]  # ray (rx, ., -1) in the container frame, depth = t
     ox, oz = pose[0, 3], pose[2, 3]
     w = CONTAINER.width
-    # z = 0.05 + slope * x on the near side, 0.05 + slope * (w - x) on the far side
-    t_left = (0.05 + slope * ox - oz) / (rz - slope * rx)
-    t_right = (0.05 + slope * (w - ox) - oz) / (rz + slope * rx)
-    return np.where(ox + t_left * rx <= w / 2, t_left, t_right).astype(np.float32)
+    near = (0.05 + slope * ox - oz) / (-1.0 - slope * rx)
+    far = (0.05 + slope * (w - ox) - oz) / (-1.0 + slope * rx)
+    top = np.full_like(rx, oz - cap)
+    return np.maximum(np.maximum(near, far), top).astype(np.float32)
+
+
+def _roof_truth(slope: float, cap: float = np.inf) -> np.ndarray:
+    """Each cell's highest point of that roof: at its side nearest the ridge."""
+    edges = np.arange(CONTAINER.nx) * CONTAINER.cell_xy
+    near = np.minimum(np.minimum(edges + CONTAINER.cell_xy, CONTAINER.width / 2),
+                      CONTAINER.width - edges)
+    return np.broadcast_to(np.minimum(0.05 + slope * near, cap)[:, None], CONTAINER.grid_shape)
 
 
 def test_steep_flanks_count_up_to_the_cell_side() -> None:
@@ -205,10 +215,7 @@ def test_steep_flanks_count_up_to_the_cell_side() -> None:
     2.5 mm lower at this slope; the surface between pixels gives the side's height."""
     camera, pose, slope = CameraSpec(), _looking_down(0.9), 1.5
     depth = _roof_depth(camera, pose, slope)
-    edges = np.arange(CONTAINER.nx) * CONTAINER.cell_xy
-    near = np.minimum(np.minimum(edges + CONTAINER.cell_xy, CONTAINER.width / 2),
-                      CONTAINER.width - edges)  # each cell's point nearest the ridge
-    truth = np.broadcast_to((0.05 + slope * near)[:, None], CONTAINER.grid_shape)
+    truth = _roof_truth(slope)
     scan = heightmap_from_depth(depth, camera.intrinsics(), pose, CONTAINER)
     pixels = heightmap_from_depth(depth, camera.intrinsics(), pose, CONTAINER, interpolate=False)
     assert (np.abs(scan.heightmap - truth) <= CONTAINER.cell_z).all()
@@ -217,3 +224,71 @@ def test_steep_flanks_count_up_to_the_cell_side() -> None:
     assert off.max() < 1.5e-3  # the ridge between two pixels: up to half a pixel's rise
     assert (np.abs(pixels.heightmap - truth) > CONTAINER.cell_z).mean() > 0.2
     assert (pixels.heightmap <= truth + 1e-6).all()
+
+
+def test_more_views_keep_the_surface_between_pixels_on_steep_flanks() -> None:
+    """A 68 deg roof seen by three cameras: the crossings of each lie between the others'
+    pixel centres, and the merged scan keeps them, within one z cell everywhere like the
+    centre camera alone (the offset ones see the far flank at a grazing angle, where pixels
+    are not joined)."""
+    camera, slope, cap = CameraSpec(), 2.5, 0.25
+    truth = _roof_truth(slope, cap)
+    frames = []
+    for dx in (0.0, -0.1, 0.1):
+        pose = _looking_down(0.9)
+        pose[0, 3] += dx
+        frames.append(DepthFrame(_roof_depth(camera, pose, slope, cap), camera.intrinsics(),
+                                 pose))
+    alone = heightmap_from_frames(frames[:1], CONTAINER).heightmap
+    assert (np.abs(alone - truth) <= CONTAINER.cell_z).all()
+    merged = heightmap_from_frames(frames, CONTAINER)
+    assert (np.abs(merged.heightmap - truth) <= CONTAINER.cell_z).all()
+
+
+def test_a_low_step_next_to_a_cell_side_does_not_raise_the_next_cell() -> None:
+    """A 6 mm slab ending 0.2 mm short of a cell side: the segment from its edge down to
+    the floor is a step (flat, steep, flat), not a flank, so the next cell stays floor."""
+    camera, pose = CameraSpec(), _looking_down(0.9)
+    k = camera.intrinsics()
+    u = np.broadcast_to(np.arange(camera.width) + 0.5, (camera.height, camera.width))
+    rx = (u - k[0, 2]) / k[0, 0]
+    edge, top = 0.1198, 0.006  # the slab covers x < edge
+    depth_top, depth_floor = pose[2, 3] - top, pose[2, 3]
+    x_top = pose[0, 3] + rx * depth_top  # where each ray reaches the slab's top plane
+    depth = np.where(x_top < edge, depth_top, depth_floor).astype(np.float32)
+    scan = heightmap_from_depth(depth, k, pose, CONTAINER)
+    assert np.allclose(scan.heightmap[:12], top, atol=1e-4)
+    assert np.allclose(scan.heightmap[12:], 0.0, atol=1e-4), scan.heightmap[12:14, 0]
+
+
+def test_merged_frames_bound_a_cell_no_camera_saw_by_what_one_saw_past() -> None:
+    """A tower hides a strip of floor from the centre camera; a second camera over the far
+    side sees part of it. Cells neither sees are bounded where either camera saw free
+    space, so no lower than the truth and no higher than one camera alone allows."""
+    tower = [(0.235, 0.135, 0.275, 0.175, 0.26)]
+    truth = _analytic(CONTAINER, tower)
+    one = _scan_boxes(tower)
+    two = scan_boxes(CONTAINER, tower, camera=CameraSpec(views=((0.0, 0.0), (0.12, 0.0))))
+    assert (~one.observed).sum() > (~two.observed).sum()
+    assert two.valid_fraction <= one.valid_fraction + 1e-9
+    hidden = ~two.observed
+    assert (two.heightmap[hidden] >= truth[hidden] - 1e-6).all()
+    assert (two.heightmap[hidden] <= one.heightmap[hidden] + 1e-6).all()
+
+
+def test_crossings_count_inside_the_margin_band_only_where_no_point_is_farther_in() -> None:
+    """With a cell margin the crossings, on the cell sides, are in the band: on a roof each
+    cell takes its highest pixel inside the band, up to a pixel's rise below the band's
+    edge, never above it."""
+    camera, pose, slope = CameraSpec(), _looking_down(0.9), 1.5
+    depth = _roof_depth(camera, pose, slope)
+    margin = 0.0025
+    trimmed = heightmap_from_depth(depth, camera.intrinsics(), pose, CONTAINER,
+                                   cell_margin=margin).heightmap
+    edges = np.arange(CONTAINER.nx) * CONTAINER.cell_xy
+    near = np.minimum(np.minimum(edges + CONTAINER.cell_xy - margin, CONTAINER.width / 2),
+                      CONTAINER.width - edges - margin)  # nearest the ridge, inside the band
+    expected = np.broadcast_to((0.05 + slope * near)[:, None], CONTAINER.grid_shape)
+    short = expected - trimmed
+    assert short.min() > -1e-6 and short.max() < 0.004
+    assert (trimmed < _roof_truth(slope) - 0.002).mean() > 0.9  # the side itself is left out

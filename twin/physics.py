@@ -150,8 +150,8 @@ class PhysicsExecutor(Settling):
         self.camera.close()
 
     def _take_scan(self) -> ScanResult:
-        """Renders and back-projects the depth camera (timed as ``render``); the nudger
-        keeps its points."""
+        """Renders and back-projects the depth cameras (timed as ``render``); the nudger
+        keeps their points."""
         with self.stopwatch.measure("render"):
             frames = self.camera.frames(self.data)
             points = [frame.image_points(self.cell.container) for frame in frames]

@@ -53,4 +53,5 @@ def settled_tops(executor: PhysicsExecutor, margin: float = 0.0
                                               container.cell_xy, margin)
             higher = heights > top
             top[higher], where[higher] = heights[higher], points[higher]
+    where[..., 2] = np.clip(where[..., 2], 0.0, container.height)
     return np.clip(top, 0.0, container.height), where
