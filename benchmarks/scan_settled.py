@@ -13,7 +13,7 @@ the scan missed. ``--views`` and ``--resolution`` give the cell other cameras.
 Measured (session 6, ``benchmarks/RESULTS.md``): with the twin's one 640x480 camera the scan
 averages 94.7 % (seed 0) and 95.0 % (seed 1), the pixels alone 91.6 % and 89.8 %; about half
 the misses are cells no pixel reached, most of the rest seen cells whose highest part is
-hidden or reaches less than a pixel into the cell. Five views at 1280x960: 98.5 % and 98.9 %.
+hidden or reaches less than a pixel into the cell. Five views at 1280x960: 98.6 % and 98.9 %.
 
 Run from the repository root (``MUJOCO_GL=egl``; offline also ``MENAGERIE_ROOT``)::
 
