@@ -20,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
     from sdfpack.bench_args import add_bench_arguments
     from sdfpack.objects_cli import add_objects_arguments
-    from sdfpack.pack import add_pack_arguments
+    from sdfpack.pack_args import add_pack_arguments
     from sdfpack.record import add_record_arguments
     from web.view import add_view_arguments
 

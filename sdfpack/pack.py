@@ -17,68 +17,19 @@ from objectlib.records import PIPELINE_VERSION
 from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, StepRecord, run_episode
 from planner.errors import InvalidInputError
-from planner.heuristics import HEURISTICS
-from planner.packer import ORDERS, Packer, PackerConfig
-from planner.sequences import DEFAULT_LENGTH, generate_sequences, load_sequences
+from planner.packer import Packer, PackerConfig
+from planner.sequences import generate_sequences, load_sequences
 from planner.shapes import ObjectShape
 from sdfpack.objects import load_object_set
+from sdfpack.pack_args import MODES
 from sdfpack.resume import open_run, resumed_args, write_trajectory
 from sdfpack.twin_setup import (
-    TWIN_CLEARANCE,
     body_records,
     twin_camera,
     twin_clearance,
     twin_executor,
     twin_shapes,
 )
-
-MODES = ("robot", "physics", "geometric")
-
-
-def add_pack_arguments(parser: argparse.ArgumentParser) -> None:
-    """Adds the ``pack`` options to ``parser``."""
-    parser.add_argument(
-        "--objects", default="builtin", help="builtin, a mesh folder, or both comma-separated"
-    )
-    parser.add_argument("--sequence", default=None, help="FILE:IDX, a case of a sequence file")
-    parser.add_argument("--method", default="sdf", help=f"one of {', '.join(HEURISTICS)}")
-    parser.add_argument("--order", default="fixed", help=f"one of {', '.join(ORDERS)}")
-    parser.add_argument(
-        "--buffer", type=int, default=5,
-        help="buffer size K (an episode ends when K objects found no placement)"
-    )
-    parser.add_argument("--mode", default="geometric", help=f"one of {', '.join(MODES)}")
-    parser.add_argument("--container", default="0.32x0.32x0.30", help="inner size WxDxH in metres")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the generated sequence")
-    parser.add_argument(
-        "--length", type=int, default=DEFAULT_LENGTH, help="objects in a generated sequence"
-    )
-    parser.add_argument(
-        "--max-objects", type=int, default=None, help="stop after packing this many"
-    )
-    parser.add_argument("--out", default="runs/latest", help="run directory to write")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue the unfinished run in --out with its own settings")
-    parser.add_argument("--no-rehearse", dest="rehearse", action="store_false",
-                        help="physics/robot: execute the planner's choice without first "
-                             "trying candidates in simulation")
-    parser.add_argument("--clearance", type=float, default=None, metavar="MM",
-                        help="physics/robot: footprint slack of the planner's shapes in mm "
-                             f"(default {TWIN_CLEARANCE * 1000:g})")
-    parser.add_argument("--no-nudge", dest="nudge", action="store_false",
-                        help="physics/robot: execute grid poses without centring them in "
-                             "the free space the scan shows")
-    parser.add_argument("--camera", default=None, metavar="WxH",
-                        help="physics/robot: scan camera image size (default 640x480)")
-    parser.add_argument("--camera-views", default=None, metavar="X,Y[;X,Y...]",
-                        help="physics/robot: scan cameras' offsets from the container centre "
-                             "in metres, all looking down (default 0,0: one camera)")
-    parser.add_argument("--view", action="store_true", help="stream the run to the web viewer")
-    parser.add_argument("--video", default=None, help="also record the run to this .mp4 or .gif")
-    parser.add_argument("--host", default="127.0.0.1", help="viewer address (with --view)")
-    parser.add_argument("--port", type=int, default=8080, help="viewer port (with --view)")
-    parser.add_argument("--view-linger", type=float, default=-1.0,
-                        help="seconds to keep serving after the episode (default: until Ctrl-C)")
 
 
 def _sequence(args: argparse.Namespace, shapes: dict[str, ObjectShape]) -> list[ObjectShape]:
