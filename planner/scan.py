@@ -163,10 +163,10 @@ def heightmap_from_frames(frames: Sequence[DepthFrame], container: ContainerSpec
     if not 0.0 <= cell_margin <= container.cell_xy / 4:  # NaN fails too
         raise InvalidInputError(f"cell_margin must be in [0, {container.cell_xy / 4:g}] m, got "
                                 f"{cell_margin!r}")
-    fractions = [_checked(frame, min_valid_fraction, k, len(frames))
-                 for k, frame in enumerate(frames)]
     frames = [DepthFrame(np.asarray(f.depth), np.asarray(f.intrinsics, dtype=float),
                          np.asarray(f.T_container_camera, dtype=float)) for f in frames]
+    fractions = [_checked(frame, min_valid_fraction, k, len(frames))
+                 for k, frame in enumerate(frames)]
     if points is None:
         points = [frame.image_points(container) for frame in frames]
     x, y, z = np.concatenate([p.cloud for p in points]).T
@@ -223,16 +223,15 @@ def _crossings(points: Sequence[ImagePoints], frames: Sequence[DepthFrame],
 
 
 def _checked(frame: DepthFrame, min_valid_fraction: float, index: int, count: int) -> float:
-    """The frame's share of valid pixels; raises :class:`InvalidInputError` on a malformed
-    frame or one with fewer valid pixels than ``min_valid_fraction``."""
+    """The frame's (arrays') share of valid pixels; raises :class:`InvalidInputError` on a
+    malformed frame or one with fewer valid pixels than ``min_valid_fraction``."""
     name = "depth image" if count == 1 else f"depth image {index}"
-    depth = np.asarray(frame.depth)
+    depth = frame.depth
     if depth.ndim != 2 or min(depth.shape) < 2:
         raise InvalidInputError(f"{name} must be a 2-D array, got shape {depth.shape}")
-    if (np.asarray(frame.intrinsics).shape != (3, 3)
-            or np.asarray(frame.T_container_camera).shape != (4, 4)):
+    if frame.intrinsics.shape != (3, 3) or frame.T_container_camera.shape != (4, 4):
         raise InvalidInputError(f"{name}: intrinsics must be 3x3 and T_container_camera 4x4")
-    rotation = np.asarray(frame.T_container_camera, dtype=float)[:3, :3]
+    rotation = frame.T_container_camera[:3, :3]
     if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
         raise InvalidInputError(f"{name}: T_container_camera does not hold a rotation")
     fraction = float((np.isfinite(depth) & (depth > 0)).mean())

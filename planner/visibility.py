@@ -38,7 +38,7 @@ def probe_states(frame: DepthFrame, container: ContainerSpec, cells: np.ndarray)
     points = np.concatenate([np.broadcast_to(xy[:, :, None, :], (*xy.shape[:2], z.size, 2)),
                              np.broadcast_to(z[None, None, :, None], (*xy.shape[:2], z.size, 1))],
                             axis=-1)  # [cells, samples, nz, 3] in the container frame
-    seen, distance, _ = _seen_along_rays(points.reshape(-1, 3), frame)
+    seen, distance = _seen_along_rays(points.reshape(-1, 3), frame)
     seen, distance = seen.reshape(points.shape[:-1]), distance.reshape(points.shape[:-1])
     valid = np.isfinite(seen)
     states = np.full(distance.shape, UNKNOWN, dtype=np.int8)
@@ -46,18 +46,11 @@ def probe_states(frame: DepthFrame, container: ContainerSpec, cells: np.ndarray)
     return states
 
 
-def seen_past(points: np.ndarray, frame: DepthFrame, tolerance: float) -> np.ndarray:
-    """``bool[N]``: ``frame``'s camera saw a surface more than ``tolerance`` [m] behind each
-    of ``points`` (``[N, 3]`` container frame) along its pixel's ray: the point is empty
-    space. False for points outside the image, behind the camera or on invalid pixels."""
-    return past_by(points, frame) > tolerance
-
-
 def past_by(points: np.ndarray, frame: DepthFrame) -> np.ndarray:
     """``float64[N]``: how far [m] behind each of ``points`` (``[N, 3]`` container frame)
     ``frame``'s camera saw a surface along its pixel's ray; 0 where it saw one in front or
     at the point, outside the image, behind the camera or on invalid pixels."""
-    seen, distance, _ = _seen_along_rays(points, frame)
+    seen, distance = _seen_along_rays(points, frame)
     with np.errstate(invalid="ignore"):
         return np.where(np.isfinite(seen), np.maximum(seen - distance, 0.0), 0.0)
 
@@ -66,16 +59,14 @@ def in_view(points: np.ndarray, frame: DepthFrame, tolerance: float) -> np.ndarr
     """``bool[N]``: nothing ``frame``'s camera saw lies more than ``tolerance`` [m] in front
     of each of ``points`` (``[N, 3]`` container frame): the camera sees the point. False
     for points outside the image, behind the camera or on invalid pixels."""
-    seen, distance, _ = _seen_along_rays(points, frame)
+    seen, distance = _seen_along_rays(points, frame)
     with np.errstate(invalid="ignore"):
         return np.isfinite(seen) & (seen >= distance - tolerance)
 
 
-def _seen_along_rays(points: np.ndarray, frame: DepthFrame
-                     ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+def _seen_along_rays(points: np.ndarray, frame: DepthFrame) -> tuple[np.ndarray, np.ndarray]:
     """Per point the depth ``frame`` saw on its pixel (NaN outside the image, behind the
-    camera or on an invalid pixel), the point's own depth along the optical axis [m], and
-    its pixel ``(u, v)`` (meaningful where the depth is finite)."""
+    camera or on an invalid pixel) and the point's own depth along the optical axis [m]."""
     h, w = frame.depth.shape
     k = frame.intrinsics
     rotation, origin = frame.T_container_camera[:3, :3], frame.T_container_camera[:3, 3]
@@ -91,7 +82,7 @@ def _seen_along_rays(points: np.ndarray, frame: DepthFrame
     seen[in_image] = frame.depth[v[in_image], u[in_image]]
     with np.errstate(invalid="ignore"):
         seen[~(seen > 0) | ~np.isfinite(seen)] = np.nan
-    return seen, distance, (u, v)
+    return seen, distance
 
 
 def visibility_bound(frames: Sequence[DepthFrame], container: ContainerSpec,

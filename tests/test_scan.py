@@ -8,7 +8,7 @@ import pytest
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.scan import DepthFrame, fuse_prediction, heightmap_from_depth, heightmap_from_frames
-from planner.visibility import in_view, seen_past
+from planner.visibility import in_view, past_by
 from twin.box_scene import SCAN_SCENE, box_heightmap, scan_boxes
 from twin.cell import CameraSpec
 
@@ -177,12 +177,12 @@ def test_a_camera_sees_past_points_in_front_of_the_surface_it_saw_and_sees_them(
                        [0.16, 0.16, 0.101],  # on the floor, within the tolerance
                        [0.16, 0.16, 0.05],  # under the floor: hidden
                        [0.16, 0.16, 0.95]])  # behind the camera
-    np.testing.assert_array_equal(seen_past(points, frame, 0.002), [True, False, False, False])
+    np.testing.assert_array_equal(past_by(points, frame) > 0.002, [True, False, False, False])
     np.testing.assert_array_equal(in_view(points, frame, 0.002), [True, True, False, False])
     k = camera.intrinsics()
     x = CONTAINER.width / 2 + (5.5 - k[0, 2]) / k[0, 0] * 0.75  # pixel column 5, 0.75 m deep
     invalid = np.array([x, CONTAINER.depth / 2, 0.15])
-    assert not seen_past(invalid[None], frame, 0.002)[0]  # falls on an invalid pixel
+    assert not past_by(invalid[None], frame)[0] > 0.002  # falls on an invalid pixel
     assert not in_view(invalid[None], frame, 0.002)[0]
 
 
