@@ -1,11 +1,17 @@
 """Exact highest point of a triangle mesh over each cell of a grid: the analytic heightmap.
 
 z is linear on a triangle, so its maximum over the convex polygon where the triangle meets a
-closed cell lies at one of that polygon's corners: a triangle vertex inside the cell, a
-triangle edge crossing a cell side, or a cell corner inside the triangle's projection.
-Testing those 19 candidates per (triangle, cell) pair gives the exact maximum, vertical
-faces and slivers narrower than any ray spacing included. This is the reference a scan is
-measured against (:mod:`benchmarks.scan_settled`, ``tests/test_scan_settled.py``).
+cell lies at one of that polygon's corners: a triangle vertex inside the cell, a triangle
+edge crossing a cell side, or a cell corner inside the triangle's projection. Testing those
+19 candidates per (triangle, cell) pair gives the exact maximum, vertical faces and slivers
+narrower than any ray spacing included. This is the reference a scan is measured against
+(:mod:`benchmarks.scan_settled`, ``tests/test_scan_settled.py``).
+
+A mesh is over a cell where it reaches into the cell's interior: a face that only touches a
+cell's side (within :data:`SIDE_TOL`), as the side of a box placed flush with the grid does,
+is not over the cell beyond. That is the planner's convention (:mod:`planner.rasterize`
+gives an object the cells whose open interior it overlaps, so two objects can stand flush
+on either side of a cell side) and the box scenes' (:func:`twin.box_scene.box_heightmap`).
 """
 
 from __future__ import annotations
@@ -15,12 +21,16 @@ import numpy as np
 from planner.rasterize import box_pairs, pair_chunks
 
 _TOL = 1e-12  # [m] a point this close to a cell side counts as on it
+SIDE_TOL = 1e-6
+"""[m] a face this close to a cell side only touches the cell: the cells are shrunk by it
+(far below any pixel spacing; settled poses and meshes carry float error)."""
 
 
 def cell_max_heights(vertices: np.ndarray, faces: np.ndarray, size: tuple[int, int],
                      cell: float, margin: float = 0.0) -> np.ndarray:
-    """Highest point of the mesh over each closed cell of a ``size`` grid of ``cell`` [m]
-    (with ``margin`` [m]: over the cell shrunk by that much on every side).
+    """Highest point of the mesh over each cell of a ``size`` grid of ``cell`` [m] (its
+    interior: shrunk by :data:`SIDE_TOL`; with ``margin`` [m], shrunk by that much more on
+    every side).
 
     Args:
         vertices: ``[N, 3]`` in the grid frame (cell (0, 0) spans ``[0, cell]^2``) [m].
@@ -50,12 +60,13 @@ def cell_max_points(vertices: np.ndarray, faces: np.ndarray, size: tuple[int, in
     lo = np.floor((tri[:, :, :2].min(axis=1) - _TOL) / cell).astype(np.int64)
     hi = np.floor((tri[:, :, :2].max(axis=1) + _TOL) / cell).astype(np.int64)
     lo, hi = np.maximum(lo, 0), np.minimum(hi, np.array(size) - 1)
+    inset = margin + SIDE_TOL
     counts = np.maximum(hi - lo + 1, 0).prod(axis=1)
     for part in pair_chunks(counts):
         item, i, j = box_pairs(lo[part], hi[part])
         if item.size:
-            points = _max_over_cells(tri[part][item], i * cell + margin, j * cell + margin,
-                                     cell - 2.0 * margin)
+            points = _max_over_cells(tri[part][item], i * cell + inset, j * cell + inset,
+                                     cell - 2.0 * inset)
             index = i * size[1] + j
             order = np.argsort(points[:, 2], kind="stable")
             index, points = index[order], points[order]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from planner.cell_max import cell_max_heights, cell_max_points
+from planner.cell_max import SIDE_TOL, cell_max_heights, cell_max_points
 from planner.container import ContainerSpec
 from planner.rasterize import ray_heights
 from twin.box_scene import SCAN_SCENE, box_heightmap
@@ -52,12 +52,24 @@ def test_vertical_faces_and_slivers_count() -> None:
     wall = np.array([[0.0195, 0.005, 0.0], [0.0195, 0.015, 0.0], [0.0195, 0.012, 0.03]])
     heights = cell_max_heights(wall, np.array([[0, 1, 2]]), (3, 3), CELL)
     assert np.isclose(heights[1, 1], 0.03)  # a vertical triangle, its apex in cell (1, 1)
-    assert np.isclose(heights[1, 0], 0.03 * 5 / 7)  # its edge at the side of cell (1, 0)
+    # its edge at the side of cell (1, 0), up to the side tolerance times its slope
+    assert np.isclose(heights[1, 0], 0.03 * 5 / 7, atol=10 * SIDE_TOL)
     assert np.isinf(heights[0]).all() and np.isinf(heights[2]).all()
     sliver = _box(0.0, 0.0, 0.0103, 0.02, 0.05)  # 0.3 mm into x cell 1
     heights = cell_max_heights(sliver.vertices, sliver.faces, (3, 3), CELL)
     np.testing.assert_allclose(heights[:2, :2], 0.05)
     assert np.isinf(heights[2]).all()
+
+
+def test_a_face_flush_with_a_cell_side_is_not_over_the_cell_beyond() -> None:
+    flush = _box(0.0, 0.0, 0.02, 0.02, 0.05)  # its sides on the cell sides x, y = 0.02
+    heights = cell_max_heights(flush.vertices, flush.faces, (3, 3), CELL)
+    np.testing.assert_allclose(heights[:2, :2], 0.05)
+    assert np.isinf(heights[2]).all() and np.isinf(heights[:, 2]).all()
+    inside = _box(0.0, 0.0, 0.02 + 5 * SIDE_TOL, 0.02, 0.05)  # 5 um into x cell 2
+    heights = cell_max_heights(inside.vertices, inside.faces, (3, 3), CELL)
+    np.testing.assert_allclose(heights[2, :2], 0.05)
+    assert np.isinf(heights[:, 2]).all()
 
 
 def test_each_cells_highest_point_is_on_the_mesh_and_in_the_cell() -> None:

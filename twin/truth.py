@@ -16,7 +16,7 @@ def settled_heightmap(executor: PhysicsExecutor, margin: float = 0.0) -> np.ndar
     """Each cell's highest point of the objects in the container at their simulated poses.
 
     The objects are their visual meshes (what the camera renders; the hulls of objects
-    without one), exact over the closed cell (:func:`planner.cell_max.cell_max_heights`).
+    without one), exact over each cell's interior (:func:`planner.cell_max.cell_max_heights`).
 
     Args:
         executor: a :class:`twin.physics.PhysicsExecutor` (or robot executor) between steps.
