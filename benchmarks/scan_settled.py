@@ -52,9 +52,14 @@ def main() -> None:
     parser.add_argument("--views", choices=sorted(VIEWS), default="centre",
                         help="where the depth cameras stand (default: the twin's one camera)")
     parser.add_argument("--resolution", default="640x480", help="camera image, WxH [px]")
+    parser.add_argument("--fovy", type=float, default=CameraSpec.fovy_deg,
+                        help="vertical field of view [deg]")
+    parser.add_argument("--above-rim", type=float, default=CameraSpec.height_above_rim,
+                        help="camera height above the container rim [m]")
     args = parser.parse_args()
     width, height = (int(v) for v in args.resolution.lower().split("x"))
-    camera = CameraSpec(width=width, height=height, views=VIEWS[args.views])
+    camera = CameraSpec(width=width, height=height, fovy_deg=args.fovy,
+                        height_above_rim=args.above_rim, views=VIEWS[args.views])
     container = ContainerSpec()
     loaded = load_object_set("builtin", container)
     shapes = loaded.shapes

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 
 import numpy as np
 
 from planner.episode import EpisodeState
+from twin.cell import CameraSpec
 from twin.runlog import RunDirError, RunWriter, atomic_write_npz, read_run
 
 
@@ -28,10 +30,12 @@ def resumed_args(args: argparse.Namespace) -> argparse.Namespace:
                    "nudge": run.get("nudge", {}).get("enabled", False),
                    "scan_margin": run.get("nudge", {}).get("scan_margin", 0.0),
                    "clearance": 1000 * run.get("clearance", 0.004)}
-        camera = run.get("camera")  # runs before camera options: the default camera
-        if camera is not None:
-            resumed["camera"] = f"{camera['width']}x{camera['height']}"
-            resumed["camera_views"] = ";".join(f"{x!r},{y!r}" for x, y in camera["views"])
+        # runs before the camera options had one D435 0.6 m above the rim
+        camera = {**asdict(CameraSpec.d435()), **run.get("camera", {})}
+        resumed["camera"] = f"{camera['width']}x{camera['height']}"
+        resumed["camera_views"] = ";".join(f"{x!r},{y!r}" for x, y in camera["views"])
+        resumed["camera_fovy"] = camera["fovy_deg"]
+        resumed["camera_height"] = camera["height_above_rim"]
     except (KeyError, TypeError) as exc:
         raise RunDirError(f"run '{args.out}' lacks the settings to resume it: {exc}") from None
     return argparse.Namespace(**{**vars(args), **resumed})

@@ -108,9 +108,10 @@ def twin_clearance(args: argparse.Namespace) -> float:
 
 
 def twin_camera(args: argparse.Namespace) -> CameraSpec:
-    """The scan cameras of a twin run: ``--camera WxH`` [px] and ``--camera-views X,Y;...``,
-    the cameras' offsets from the container centre [m] (default one 640x480 camera over
-    the centre).
+    """The scan cameras of a twin run: ``--camera WxH`` [px], ``--camera-views X,Y;...``,
+    the cameras' offsets from the container centre [m], ``--camera-fovy`` [deg] and
+    ``--camera-height`` [m] above the rim (default: :class:`twin.cell.CameraSpec`'s one
+    640x480 camera over the centre).
 
     Raises:
         InvalidInputError: a malformed or implausible size or view.
@@ -134,7 +135,17 @@ def twin_camera(args: argparse.Namespace) -> CameraSpec:
     if not all(abs(c) <= 0.5 for view in offsets for c in view):  # NaN fails too
         raise InvalidInputError(f"--camera-views {views}: offsets must be within 0.5 m of "
                                 f"the container centre")
-    return CameraSpec(width=width, height=height, views=offsets)
+    fovy = getattr(args, "camera_fovy", None)
+    fovy = CameraSpec.fovy_deg if fovy is None else fovy
+    if not 1.0 <= fovy <= 120.0:  # NaN fails too
+        raise InvalidInputError(f"--camera-fovy must be in [1, 120] degrees, got {fovy}")
+    above = getattr(args, "camera_height", None)
+    above = CameraSpec.height_above_rim if above is None else above
+    if not 0.1 <= above <= 10.0:
+        raise InvalidInputError(f"--camera-height must be in [0.1, 10] m above the rim, got "
+                                f"{above}")
+    return CameraSpec(width=width, height=height, fovy_deg=fovy, height_above_rim=above,
+                      views=offsets)
 
 
 def twin_shapes(sequence: list[ObjectShape], executor,

@@ -82,6 +82,11 @@ def test_pack_replays_a_sequence_file_case(tmp_path: Path) -> None:
         (["--camera", "4x4"], "each side must be 8-4096 pixels"),
         (["--camera-views", "0,0;0.1"], "--camera-views must be X,Y[;X,Y...] in metres"),
         (["--camera-views", "0,0;0.9,0"], "within 0.5 m of the container centre"),
+        (["--camera-fovy", "0.5"], "--camera-fovy must be in [1, 120] degrees"),
+        (["--camera-fovy", "nan"], "--camera-fovy must be in [1, 120] degrees"),
+        (["--camera-height", "20"], "--camera-height must be in [0.1, 10] m"),
+        (["--mode", "physics", "--camera-fovy", "3"],
+         "no scan camera sees part of the 32 x 32 cm container"),
     ],
 )
 def test_bad_input_gives_one_line_error_and_status_2(tmp_path: Path, args: list[str],

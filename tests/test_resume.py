@@ -102,11 +102,30 @@ def test_a_run_with_several_cameras_records_and_resumes_them(tmp_path: Path) -> 
 
     run_dir = tmp_path / "cams"
     assert main(["pack", "--mode", "physics", "--max-objects", "2", "--camera", "320x240",
-                 "--camera-views", "0,0;0.1,-0.1", "--out", str(run_dir)]) == 0
+                 "--camera-views", "0,0;0.1,-0.1", "--camera-fovy", "40", "--camera-height",
+                 "0.8", "--out", str(run_dir)]) == 0
     camera = read_run(run_dir).run["camera"]
     assert (camera["width"], camera["height"]) == (320, 240)
+    assert (camera["fovy_deg"], camera["height_above_rim"]) == (40.0, 0.8)
     assert camera["views"] == [[0.0, 0.0], [0.1, -0.1]]
     assert all(s["success"] for s in read_run(run_dir).steps)
     _crash_after(run_dir, 1)
     spec = twin_camera(resumed_args(argparse.Namespace(out=run_dir, resume=True)))
     assert (spec.width, spec.height, spec.views) == (320, 240, ((0.0, 0.0), (0.1, -0.1)))
+    assert (spec.fovy_deg, spec.height_above_rim) == (40.0, 0.8)
+
+
+def test_a_run_recorded_before_the_camera_options_resumes_with_its_d435(tmp_path: Path) -> None:
+    import argparse
+
+    from sdfpack.resume import resumed_args
+    from sdfpack.twin_setup import twin_camera
+    from twin.cell import CameraSpec
+
+    run_dir = tmp_path / "old"
+    assert main(["pack", "--max-objects", "2", "--out", str(run_dir)]) == 0
+    _crash_after(run_dir, 1)
+    run = json.loads((run_dir / "run.json").read_text())
+    assert "camera" not in run  # a geometric run, like every run before the camera options
+    spec = twin_camera(resumed_args(argparse.Namespace(out=run_dir, resume=True)))
+    assert spec == CameraSpec.d435() and spec != CameraSpec()

@@ -7,7 +7,13 @@ import pytest
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
-from planner.scan import DepthFrame, fuse_prediction, heightmap_from_depth, heightmap_from_frames
+from planner.scan import (
+    DepthFrame,
+    ScanResult,
+    fuse_prediction,
+    heightmap_from_depth,
+    heightmap_from_frames,
+)
 from planner.visibility import in_view, past_by
 from twin.box_scene import SCAN_SCENE, box_heightmap, scan_boxes
 from twin.cell import CameraSpec
@@ -23,7 +29,7 @@ def _looking_down(height: float) -> np.ndarray:
 
 
 def test_flat_plane_gives_a_flat_heightmap() -> None:
-    camera = CameraSpec()
+    camera = CameraSpec.d435()
     depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)  # plane at z = 0.1
     result = heightmap_from_depth(depth, camera.intrinsics(), _looking_down(0.9), CONTAINER)
     np.testing.assert_allclose(result.heightmap, 0.1, atol=1e-6)
@@ -31,7 +37,7 @@ def test_flat_plane_gives_a_flat_heightmap() -> None:
 
 
 def test_invalid_pixels_are_dropped_and_cells_filled() -> None:
-    camera = CameraSpec()
+    camera = CameraSpec.d435()
     depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)
     depth[200:240, 300:340] = np.nan
     result = heightmap_from_depth(depth, camera.intrinsics(), _looking_down(0.9), CONTAINER)
@@ -41,14 +47,14 @@ def test_invalid_pixels_are_dropped_and_cells_filled() -> None:
 
 @pytest.mark.parametrize("bad", [np.nan, 0.0, -1.0, np.inf])
 def test_mostly_invalid_depth_is_a_clear_error(bad: float) -> None:
-    camera = CameraSpec()
+    camera = CameraSpec.d435()
     depth = np.full((camera.height, camera.width), bad, dtype=np.float32)
     with pytest.raises(InvalidInputError, match="valid pixels"):
         heightmap_from_depth(depth, camera.intrinsics(), _looking_down(0.9), CONTAINER)
 
 
 def test_wrong_shapes_are_errors() -> None:
-    camera = CameraSpec()
+    camera = CameraSpec.d435()
     with pytest.raises(InvalidInputError, match="2-D"):
         heightmap_from_depth(np.ones(10), camera.intrinsics(), _looking_down(0.9), CONTAINER)
     with pytest.raises(InvalidInputError, match="rotation"):
@@ -63,7 +69,7 @@ def _analytic(container: ContainerSpec, boxes=BOXES, margin: float = 0.0) -> np.
 
 
 def _scan_boxes(boxes, margin: float = 0.0):
-    return scan_boxes(CONTAINER, boxes, margin)
+    return scan_boxes(CONTAINER, boxes, margin, camera=CameraSpec.d435())
 
 
 def test_rendered_scan_matches_the_analytic_heightmap() -> None:
@@ -101,7 +107,7 @@ def test_cell_margin_drops_edges_that_barely_reach_into_a_cell() -> None:
     assert (error <= CONTAINER.cell_z).mean() >= 0.95
     seen = result.observed
     assert (result.heightmap[seen] <= _analytic(CONTAINER)[seen] + CONTAINER.cell_z).all()
-    camera = CameraSpec()
+    camera = CameraSpec.d435()
     depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)
     with pytest.raises(InvalidInputError, match="cell_margin"):
         heightmap_from_depth(depth, camera.intrinsics(), _looking_down(0.9), CONTAINER,
@@ -124,7 +130,7 @@ def test_occlusion_shadow_is_bounded_by_the_occluding_rays() -> None:
 
 
 def test_hidden_cells_take_the_prediction_capped_by_the_scan() -> None:
-    camera = CameraSpec()
+    camera = CameraSpec.d435()
     depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)  # floor at 0.1
     depth[200:240, 300:340] = np.nan
     scan = heightmap_from_depth(depth, camera.intrinsics(), _looking_down(0.9), CONTAINER)
@@ -143,7 +149,7 @@ def test_more_views_see_into_the_shadows_of_one() -> None:
     tower = [(0.235, 0.135, 0.275, 0.175, 0.26)]
     truth = _analytic(CONTAINER, tower)
     one = _scan_boxes(tower)
-    four = scan_boxes(CONTAINER, tower, camera=CameraSpec(
+    four = scan_boxes(CONTAINER, tower, camera=CameraSpec.d435(
         views=((-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1))))
     assert (~one.observed).sum() >= 10
     assert four.observed.all()
@@ -152,7 +158,7 @@ def test_more_views_see_into_the_shadows_of_one() -> None:
 
 
 def test_frames_must_come_with_matching_points_and_valid_depth() -> None:
-    camera = CameraSpec()
+    camera = CameraSpec.d435()
     depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)
     frame = DepthFrame(depth, camera.intrinsics(), _looking_down(0.9))
     blind = DepthFrame(np.full_like(depth, np.nan), camera.intrinsics(), _looking_down(0.9))
@@ -163,13 +169,13 @@ def test_frames_must_come_with_matching_points_and_valid_depth() -> None:
     with pytest.raises(InvalidInputError, match="2 point sets for 1 depth frames"):
         heightmap_from_frames([frame], CONTAINER, points=[frame.image_points(CONTAINER)] * 2)
     with pytest.raises(InvalidInputError, match="camera views"):
-        CameraSpec(views=())
+        CameraSpec.d435(views=())
     two = heightmap_from_frames([frame, frame], CONTAINER)
     np.testing.assert_allclose(two.heightmap, 0.1, atol=1e-6)
 
 
 def test_a_camera_sees_past_points_in_front_of_the_surface_it_saw_and_sees_them() -> None:
-    camera = CameraSpec()
+    camera = CameraSpec.d435()
     depth = np.full((camera.height, camera.width), 0.8, dtype=np.float32)  # floor at 0.1
     depth[:, :10] = np.nan
     frame = DepthFrame(depth, camera.intrinsics(), _looking_down(0.9))
@@ -213,7 +219,7 @@ def _roof_truth(slope: float, cap: float = np.inf) -> np.ndarray:
 def test_steep_flanks_count_up_to_the_cell_side() -> None:
     """On a 56 deg roof the pixels inside a cell stop up to a pixel short of its higher side,
     2.5 mm lower at this slope; the surface between pixels gives the side's height."""
-    camera, pose, slope = CameraSpec(), _looking_down(0.9), 1.5
+    camera, pose, slope = CameraSpec.d435(), _looking_down(0.9), 1.5
     depth = _roof_depth(camera, pose, slope)
     truth = _roof_truth(slope)
     scan = heightmap_from_depth(depth, camera.intrinsics(), pose, CONTAINER)
@@ -231,7 +237,7 @@ def test_more_views_keep_the_surface_between_pixels_on_steep_flanks() -> None:
     pixel centres, and the merged scan keeps them, within one z cell everywhere like the
     centre camera alone (the offset ones see the far flank at a grazing angle, where pixels
     are not joined)."""
-    camera, slope, cap = CameraSpec(), 2.5, 0.25
+    camera, slope, cap = CameraSpec.d435(), 2.5, 0.25
     truth = _roof_truth(slope, cap)
     frames = []
     for dx in (0.0, -0.1, 0.1):
@@ -248,7 +254,7 @@ def test_more_views_keep_the_surface_between_pixels_on_steep_flanks() -> None:
 def test_a_low_step_next_to_a_cell_side_does_not_raise_the_next_cell() -> None:
     """A 6 mm slab ending 0.2 mm short of a cell side: the segment from its edge down to
     the floor is a step (flat, steep, flat), not a flank, so the next cell stays floor."""
-    camera, pose = CameraSpec(), _looking_down(0.9)
+    camera, pose = CameraSpec.d435(), _looking_down(0.9)
     k = camera.intrinsics()
     u = np.broadcast_to(np.arange(camera.width) + 0.5, (camera.height, camera.width))
     rx = (u - k[0, 2]) / k[0, 0]
@@ -268,7 +274,7 @@ def test_merged_frames_bound_a_cell_no_camera_saw_by_what_one_saw_past() -> None
     tower = [(0.235, 0.135, 0.275, 0.175, 0.26)]
     truth = _analytic(CONTAINER, tower)
     one = _scan_boxes(tower)
-    two = scan_boxes(CONTAINER, tower, camera=CameraSpec(views=((0.0, 0.0), (0.12, 0.0))))
+    two = scan_boxes(CONTAINER, tower, camera=CameraSpec.d435(views=((0.0, 0.0), (0.12, 0.0))))
     assert (~one.observed).sum() > (~two.observed).sum()
     assert two.valid_fraction <= one.valid_fraction + 1e-9
     hidden = ~two.observed
@@ -280,7 +286,7 @@ def test_crossings_count_inside_the_margin_band_only_where_no_point_is_farther_i
     """With a cell margin the crossings, on the cell sides, are in the band: on a roof each
     cell takes its highest pixel inside the band, up to a pixel's rise below the band's
     edge, never above it."""
-    camera, pose, slope = CameraSpec(), _looking_down(0.9), 1.5
+    camera, pose, slope = CameraSpec.d435(), _looking_down(0.9), 1.5
     depth = _roof_depth(camera, pose, slope)
     margin = 0.0025
     trimmed = heightmap_from_depth(depth, camera.intrinsics(), pose, CONTAINER,
@@ -292,3 +298,17 @@ def test_crossings_count_inside_the_margin_band_only_where_no_point_is_farther_i
     short = expected - trimmed
     assert short.min() > -1e-6 and short.max() < 0.004
     assert (trimmed < _roof_truth(slope) - 0.002).mean() > 0.9  # the side itself is left out
+
+
+def test_the_overhead_camera_sees_more_of_the_box_scene_than_a_d435() -> None:
+    """The cell's default camera, 2 m up with a narrow lens, looks almost straight down: the
+    towers hide less floor than under a D435's wide lens 0.6 m up, at finer pixels."""
+    overhead, d435 = scan_boxes(CONTAINER, BOXES), _scan_boxes(BOXES)
+    truth = _analytic(CONTAINER)
+
+    def within(scan: ScanResult) -> float:
+        return float((np.abs(scan.heightmap - truth) <= CONTAINER.cell_z).mean())
+
+    assert overhead.observed.sum() > d435.observed.sum()
+    assert within(overhead) >= 0.995 and within(overhead) > within(d435), (
+        within(overhead), within(d435))

@@ -28,7 +28,15 @@ HOME_QPOS: tuple[float, ...] = (0.0, 0.0, 0.0, -1.57079, 0.0, 1.57079, -0.7853)
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """Top-down depth camera, like a RealSense D435 at 640 x 480; one or more of them.
+    """Top-down depth cameras over the container, 640 x 480 like a RealSense D435; one or more.
+
+    The default camera hangs 3 m above the rim with a narrow lens (6.9 deg vertical field of
+    view: the default container and a border fill the image, 0.75 mm per pixel at the rim,
+    about what a high-mounted industrial structured-light camera gives over a bin): its
+    rays are within 4 deg of vertical, so objects hide little of their neighbours.
+    :meth:`d435` is a D435's own 58 deg lens 0.6 m above the rim: the same pixels spread
+    over a wider view, 1.4 mm apart at the rim, rays up to 15 deg off vertical
+    (``benchmarks/scan_settled.py`` compares the two).
 
     Attributes:
         width: image width in [px].
@@ -42,8 +50,8 @@ class CameraSpec:
 
     width: int = 640
     height: int = 480
-    fovy_deg: float = 58.0
-    height_above_rim: float = 0.60
+    fovy_deg: float = 6.9
+    height_above_rim: float = 3.0
     views: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
 
     def __post_init__(self) -> None:
@@ -55,10 +63,23 @@ class CameraSpec:
             raise InvalidInputError(
                 f"camera {self.width}x{self.height} px with fovy {self.fovy_deg} deg is invalid"
             )
-        if self.height_above_rim <= 0.05:
+        if not 0.05 < self.height_above_rim <= 10.0:  # NaN fails too
             raise InvalidInputError(
-                f"camera height above the rim must exceed 0.05 m, got {self.height_above_rim}"
+                f"camera height above the rim must be in (0.05, 10] m, got "
+                f"{self.height_above_rim}"
             )
+
+    @classmethod
+    def d435(cls, **changes) -> CameraSpec:
+        """A RealSense D435's depth lens (58 deg vertical) 0.6 m above the rim; ``changes``:
+        other fields."""
+        return cls(**{"fovy_deg": 58.0, "height_above_rim": 0.60, **changes})
+
+    def footprint(self, distance: float) -> tuple[float, float]:
+        """Half width and half height [m] of what the image shows on a plane ``distance``
+        [m] below the camera."""
+        half = distance * math.tan(math.radians(self.fovy_deg) / 2)
+        return half * self.width / self.height, half
 
     def intrinsics(self) -> np.ndarray:
         """Pinhole matrix ``K`` (3x3) in pixels."""
@@ -161,6 +182,24 @@ def _add_container(world: mujoco.MjsBody, container: ContainerSpec, layout: Cell
                    rgba=[0.72, 0.64, 0.52, 1.0])
 
 
+def _check_in_view(camera: CameraSpec, container: ContainerSpec) -> None:
+    """Raises :class:`InvalidInputError` unless every point of the container's rim
+    rectangle is in some camera's image."""
+    half_x, half_y = camera.footprint(camera.height_above_rim)
+    xs = np.linspace(-container.width / 2, container.width / 2, container.nx + 1)
+    ys = np.linspace(-container.depth / 2, container.depth / 2, container.ny + 1)
+    x, y = (g.reshape(-1, 1) for g in np.meshgrid(xs, ys, indexing="ij"))
+    dx, dy = np.asarray(camera.views, dtype=float).T
+    seen = (np.abs(x - dx) <= half_x + 1e-9) & (np.abs(y - dy) <= half_y + 1e-9)
+    if not seen.any(axis=1).all():
+        raise InvalidInputError(
+            f"no scan camera sees part of the {container.width * 100:g} x "
+            f"{container.depth * 100:g} cm container (field of view {camera.fovy_deg:g} deg, "
+            f"{camera.height_above_rim:g} m above the rim): widen --camera-fovy or raise "
+            f"--camera-height"
+        )
+
+
 def build_cell(container: ContainerSpec | None = None, layout: CellLayout | None = None,
                camera: CameraSpec | None = None) -> Cell:
     """Assembles the cell: world, Panda with suction tool, container, scan camera.
@@ -169,6 +208,9 @@ def build_cell(container: ContainerSpec | None = None, layout: CellLayout | None
         container: inner size of the container (default 32 x 32 x 30 cm).
         layout: where the container and staging area stand.
         camera: scan camera settings.
+
+    Raises:
+        InvalidInputError: the cameras do not see the whole container.
     """
     container = container or ContainerSpec()
     layout = layout or CellLayout()
@@ -188,6 +230,7 @@ def build_cell(container: ContainerSpec | None = None, layout: CellLayout | None
     T_world_container = np.eye(4)
     T_world_container[:3, 3] = origin
 
+    _check_in_view(camera, container)
     rim = layout.container_floor_z + container.height
     for name, (dx, dy) in zip(cell_camera_names(camera), camera.views, strict=True):
         spec.worldbody.add_camera(name=name, pos=[cx + dx, cy + dy, rim + camera.height_above_rim],
