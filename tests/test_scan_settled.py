@@ -48,10 +48,10 @@ def test_scans_of_settled_objects_match_the_analytic_heightmap() -> None:
         executor.close()
     assert sum(s.success for s in result.steps) >= len(NAMES) - 1
     assert len(within) >= len(NAMES) - 1
-    # The goal: >= 98 % of the cells within one z cell. Measured 97.9-99.2 % per step here;
-    # fuller bins hide more (benchmarks/scan_settled.py: ~95 % on whole episodes).
-    assert np.mean(within) >= 0.98, f"cells within one z cell per step: {within}"
-    assert min(within) >= 0.975, f"cells within one z cell per step: {within}"
+    # The goal: >= 98 % of the cells within one z cell, on every step. Measured 99.4-99.8 %
+    # per step here with the overhead camera; whole 35-object episodes 97.8-99.1 % per
+    # episode, 98.35 % over eight (benchmarks/scan_settled.py).
+    assert min(within) >= 0.98, f"cells within one z cell per step: {within}"
     # The surface between pixels is what lifts the scan to the cell sides on the flanks...
     assert np.mean(within) > np.mean(pixels_within), (within, pixels_within)
     # ...and joining pixels never makes up height: seen cells are not above the truth.

@@ -31,12 +31,12 @@ class CameraSpec:
     """Top-down depth cameras over the container, 640 x 480 like a RealSense D435; one or more.
 
     The default camera hangs 3 m above the rim with a narrow lens (6.9 deg vertical field of
-    view: the default container and a border fill the image, 0.75 mm per pixel at the rim,
-    about what a high-mounted industrial structured-light camera gives over a bin): its
-    rays are within 4 deg of vertical, so objects hide little of their neighbours.
-    :meth:`d435` is a D435's own 58 deg lens 0.6 m above the rim: the same pixels spread
-    over a wider view, 1.4 mm apart at the rim, rays up to 15 deg off vertical
-    (``benchmarks/scan_settled.py`` compares the two).
+    view: the default container and a border fill the image, 0.75 mm per pixel at the rim),
+    like a structured-light camera mounted high over a bin: its rays into the container are
+    within 4.5 deg of vertical, so objects hide little of their neighbours. :meth:`d435` is
+    a D435's own 58 deg lens 0.6 m above the rim: the same pixels spread over a wider view,
+    1.4 mm apart at the rim, rays up to 21 deg off vertical (``benchmarks/scan_settled.py``
+    compares the two).
 
     Attributes:
         width: image width in [px].
