@@ -65,12 +65,13 @@ def test_physics_episode_realises_the_plan_and_scans_it() -> None:
     finally:
         executor.close()
     executed = assert_realised(result, len(NAMES))
-    # Each rescan sees what the plan predicted (the planner's own heightmap update).
+    # Each rescan sees what the plan predicted (the planner's own heightmap update) for the
+    # pose executed: rehearsal may have taken another of the planner's candidates.
     by_name = {s.name: s for s in shapes}
     for step in executed:
-        p = step.placement
+        p = step.outcome.info["executed"]
         predicted = apply_placement(step.proposal.heightmap,
-                                    by_name[p.object_name].orientations[p.yaw_index],
-                                    p.ix, p.iy, p.z)
+                                    by_name[step.placement.object_name].orientations[
+                                        p["yaw_index"]], p["ix"], p["iy"], p["z"])
         agree = np.abs(step.outcome.heightmap - predicted) <= 0.005
         assert agree.mean() > 0.9, (step.step, agree.mean())
