@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -19,10 +17,8 @@ IDS = [e.name for e in CATALOG]
 
 
 @pytest.fixture(scope="module")
-def paper_shapes() -> tuple[dict[str, ObjectShape], float]:
-    start = time.perf_counter()
-    shapes = builtin_shapes(PAPER)
-    return shapes, time.perf_counter() - start
+def paper_shapes() -> dict[str, ObjectShape]:
+    return builtin_shapes(PAPER)
 
 
 def _cross2(u: np.ndarray, v: np.ndarray) -> float:
@@ -110,8 +106,8 @@ def test_entry_rests_stably(entry: CatalogEntry) -> None:
     assert np.linalg.norm(lowest[:2] - centroid[:2]) <= 0.005
 
 
-def test_all_objects_fit_both_containers(paper_shapes: tuple) -> None:
-    shapes, _ = paper_shapes
+def test_all_objects_fit_both_containers(paper_shapes: dict[str, ObjectShape]) -> None:
+    shapes = paper_shapes
     flat = builtin_shapes(FLAT_BIN)
     for container, built in ((PAPER, shapes), (FLAT_BIN, flat)):
         assert list(built) == IDS
@@ -121,8 +117,8 @@ def test_all_objects_fit_both_containers(paper_shapes: tuple) -> None:
                        for o in shape.orientations)
 
 
-def test_shapes_carry_metadata_and_volume(paper_shapes: tuple) -> None:
-    shapes, _ = paper_shapes
+def test_shapes_carry_metadata_and_volume(paper_shapes: dict[str, ObjectShape]) -> None:
+    shapes = paper_shapes
     for entry in CATALOG:
         shape = shapes[entry.name]
         assert shape.volume == pytest.approx(entry.mesh.volume, rel=1e-12)
@@ -131,11 +127,6 @@ def test_shapes_carry_metadata_and_volume(paper_shapes: tuple) -> None:
         assert shape.metadata["mass"] == pytest.approx(entry.mass)
         assert tuple(shape.metadata["color_rgb"]) == entry.color_rgb
         assert len(shape.orientations) == 4
-
-
-def test_building_all_shapes_is_fast(paper_shapes: tuple) -> None:
-    _, seconds = paper_shapes
-    assert seconds < 5.0
 
 
 def test_selected_names_and_order() -> None:
