@@ -116,7 +116,7 @@ def twin_camera(args: argparse.Namespace) -> CameraSpec:
     Raises:
         InvalidInputError: a malformed or implausible size or view.
     """
-    from twin.cell import CameraSpec
+    from twin.cell import CAMERA_ABOVE_RIM_M, CAMERA_FOVY_DEG, CAMERA_SIDE_PX, CameraSpec
 
     size = getattr(args, "camera", None) or "640x480"
     views = getattr(args, "camera_views", None) or "0,0"
@@ -124,8 +124,9 @@ def twin_camera(args: argparse.Namespace) -> CameraSpec:
         width, height = (int(v) for v in size.lower().split("x"))
     except ValueError:
         raise InvalidInputError(f"--camera must be WxH in pixels, got '{size}'") from None
-    if not (8 <= width <= 4096 and 8 <= height <= 4096):
-        raise InvalidInputError(f"--camera {size}: each side must be 8-4096 pixels")
+    lo, hi = CAMERA_SIDE_PX
+    if not (lo <= width <= hi and lo <= height <= hi):
+        raise InvalidInputError(f"--camera {size}: each side must be {lo}-{hi} pixels")
     try:
         offsets = tuple((float(x), float(y)) for x, y in
                         (view.split(",") for view in views.split(";")))
@@ -137,13 +138,15 @@ def twin_camera(args: argparse.Namespace) -> CameraSpec:
                                 f"the container centre")
     fovy = getattr(args, "camera_fovy", None)
     fovy = CameraSpec.fovy_deg if fovy is None else fovy
-    if not 1.0 <= fovy <= 120.0:  # NaN fails too
-        raise InvalidInputError(f"--camera-fovy must be in [1, 120] degrees, got {fovy}")
+    lo, hi = CAMERA_FOVY_DEG
+    if not lo <= fovy <= hi:  # NaN fails too
+        raise InvalidInputError(f"--camera-fovy must be in [{lo:g}, {hi:g}] degrees, got {fovy}")
     above = getattr(args, "camera_height", None)
     above = CameraSpec.height_above_rim if above is None else above
-    if not 0.1 <= above <= 10.0:
-        raise InvalidInputError(f"--camera-height must be in [0.1, 10] m above the rim, got "
-                                f"{above}")
+    lo, hi = CAMERA_ABOVE_RIM_M
+    if not lo <= above <= hi:
+        raise InvalidInputError(f"--camera-height must be in [{lo:g}, {hi:g}] m above the rim, "
+                                f"got {above}")
     return CameraSpec(width=width, height=height, fovy_deg=fovy, height_above_rim=above,
                       views=offsets)
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from planner.container import ContainerSpec
+from planner.errors import InvalidInputError
 from twin.camera import ScanCamera
 from twin.cell import HOME_QPOS, CameraSpec, Cell, build_cell
 from twin.robot import SCAN_QPOS
@@ -107,3 +108,21 @@ def test_every_scan_view_sees_the_empty_container_clear_of_the_parked_arm() -> N
     assert len(frames) == 5 and len({f.T_container_camera[0, 3] for f in frames}) == 3
     assert scan.observed.all()
     np.testing.assert_allclose(scan.heightmap, 0.0, atol=1e-3)
+
+
+def test_the_scan_camera_frames_the_container_or_the_cell_is_an_error() -> None:
+    wide = ContainerSpec(width=0.45, depth=0.32, height=0.20)  # the other size
+    cell = build_cell(wide)
+    half_x, half_y = cell.camera.footprint(cell.camera.height_above_rim)
+    assert half_x >= 0.225 and half_y >= 0.16  # its rim fits the default image
+    with pytest.raises(InvalidInputError, match="no scan camera sees part of the 60 x 40 cm"):
+        build_cell(ContainerSpec(width=0.60, depth=0.40, height=0.30))
+    corners = ((-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1))
+    build_cell(camera=CameraSpec(views=corners))  # together the four narrow views see it all
+    with pytest.raises(InvalidInputError, match="no scan camera sees part"):
+        build_cell(camera=CameraSpec(views=corners[:2]))
+    for bad, message in (({"fovy_deg": 0.5}, "field of view"), ({"fovy_deg": np.nan}, "field"),
+                         ({"height_above_rim": 20.0}, "above the rim"),
+                         ({"width": 4}, "each side must be")):
+        with pytest.raises(InvalidInputError, match=message):
+            CameraSpec(**bad)

@@ -26,6 +26,14 @@ HOME_QPOS: tuple[float, ...] = (0.0, 0.0, 0.0, -1.57079, 0.0, 1.57079, -0.7853)
 """Menagerie's ``home`` keyframe of ``panda_nohand``."""
 
 
+CAMERA_SIDE_PX = (8, 4096)
+"""Smallest and largest image side [px] of a scan camera."""
+CAMERA_FOVY_DEG = (1.0, 120.0)
+"""Narrowest and widest vertical field of view [deg]."""
+CAMERA_ABOVE_RIM_M = (0.1, 10.0)
+"""Lowest and highest camera mounting above the container rim [m]."""
+
+
 @dataclass(frozen=True)
 class CameraSpec:
     """Top-down depth cameras over the container, 640 x 480 like a RealSense D435; one or more.
@@ -59,15 +67,18 @@ class CameraSpec:
                 or not np.isfinite(np.asarray(self.views, dtype=float)).all()):
             raise InvalidInputError(f"camera views must be one or more finite (x, y) offsets, "
                                     f"got {self.views!r}")
-        if self.width < 8 or self.height < 8 or not 1.0 < self.fovy_deg < 170.0:
-            raise InvalidInputError(
-                f"camera {self.width}x{self.height} px with fovy {self.fovy_deg} deg is invalid"
-            )
-        if not 0.05 < self.height_above_rim <= 10.0:  # NaN fails too
-            raise InvalidInputError(
-                f"camera height above the rim must be in (0.05, 10] m, got "
-                f"{self.height_above_rim}"
-            )
+        lo, hi = CAMERA_SIDE_PX
+        if not (lo <= self.width <= hi and lo <= self.height <= hi):
+            raise InvalidInputError(f"camera {self.width}x{self.height} px: each side must be "
+                                    f"{lo}-{hi} pixels")
+        lo, hi = CAMERA_FOVY_DEG
+        if not lo <= self.fovy_deg <= hi:  # NaN fails too
+            raise InvalidInputError(f"camera field of view must be in [{lo:g}, {hi:g}] degrees, "
+                                    f"got {self.fovy_deg}")
+        lo, hi = CAMERA_ABOVE_RIM_M
+        if not lo <= self.height_above_rim <= hi:
+            raise InvalidInputError(f"camera height above the rim must be in [{lo:g}, {hi:g}] m, "
+                                    f"got {self.height_above_rim}")
 
     @classmethod
     def d435(cls, **changes) -> CameraSpec:
