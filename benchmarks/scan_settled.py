@@ -132,16 +132,18 @@ def summary_table(episodes: list[EpisodeScans], title: str) -> Table:
         return [label, str(len(within)), f"{within[:, 1].mean():.2%}",
                 f"{within[:, 1].min():.2%}", f"{int((within[:, 1] >= GOAL).sum())}",
                 *others, f"{total}: {unseen}/{low}/{total - unseen - low}",
-                f"{sighted / (parts[0].cells * len(within)):.1%}: {good / sighted:.2%}"]
+                f"{sighted / (parts[0].cells * len(within)):.1%}: {good / max(sighted, 1):.2%}"]
 
-    for episode in episodes:
+    measured = [episode for episode in episodes if episode.within]
+    for episode in measured:
         table.add_row(*row(str(episode.seed), [episode]))
-    if len(episodes) > 1:
-        table.add_row(*row("all", episodes), style="bold")
+    if len(measured) > 1:
+        table.add_row(*row("all", measured), style="bold")
     return table
 
 
 def main() -> None:
+    """Measures the episodes the options ask for and prints the summary table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0, help="first seed")
     parser.add_argument("--seeds", type=int, default=1, help="episodes (seeds from --seed on)")

@@ -14,7 +14,10 @@ if TYPE_CHECKING:
 
 SURFACE_MIN_ANGLE_DEG = 5.0
 """Two neighbouring pixels whose joining segment lies within this angle [deg] of the viewing
-ray see two different surfaces (a depth edge), not one (:func:`surface_crossings`)."""
+ray see two different surfaces (a depth edge), not one (:func:`surface_crossings`). From a
+camera looking almost straight down (the twin's, rays within 4.5 deg of vertical) that also
+leaves vertical faces unjoined: their pixels share one x, y, so they seldom straddle a cell
+side, and the face's top edge counts through the pixels on top."""
 
 STEP_SLOPE_RATIO = 3.0
 STEP_MIN_SLOPE = 0.5
@@ -47,7 +50,7 @@ class Crossings:
 def surface_crossings(points: ImagePoints, container: ContainerSpec) -> Crossings:
     """Where the surface between two neighbouring pixels crosses a cell side.
 
-    Pixels sample the surface ~1.4 mm apart; on a steep surface a cell's highest point, on
+    Pixels sample the surface 0.75-2 mm apart; on a steep surface a cell's highest point, on
     its side, can lie several millimetres above the nearest pixel inside the cell. Between
     two neighbouring pixels (along image rows and columns) that lie in different cells, the
     surface is taken as the straight segment joining them, and its point on the cell side

@@ -151,6 +151,10 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     twin_clearance(args)  # a bad --clearance or camera fails before the cell is built
     camera = twin_camera(args)
     container = ContainerSpec.parse(args.container)
+    if args.mode != "geometric":
+        from twin.cell import check_in_view
+
+        check_in_view(camera, container)
     config = PackerConfig(method=args.method, order=args.order, buffer_size=args.buffer)
     loaded = load_object_set(args.objects, container)
     for warning in loaded.warnings:

@@ -53,9 +53,10 @@ def add_pack_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-fovy", type=float, default=None, metavar="DEG",
                         help="physics/robot: scan cameras' vertical field of view (default "
                              "6.9 deg, an overhead camera; a RealSense D435's lens: 58)")
-    parser.add_argument("--camera-height", type=float, default=None, metavar="M",
+    parser.add_argument("--camera-above-rim", type=float, default=None, metavar="M",
                         help="physics/robot: scan cameras' height above the container rim "
-                             "(default 3.0 m; with a D435's lens 0.6)")
+                             "(default 3.0 m, which frames containers up to 48 x 36 cm; "
+                             "with a D435's lens 0.6)")
     parser.add_argument("--view", action="store_true", help="stream the run to the web viewer")
     parser.add_argument("--video", default=None, help="also record the run to this .mp4 or .gif")
     parser.add_argument("--host", default="127.0.0.1", help="viewer address (with --view)")

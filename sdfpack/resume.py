@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict
 
 import numpy as np
 
 from planner.episode import EpisodeState
-from twin.cell import CameraSpec
 from twin.runlog import RunDirError, RunWriter, atomic_write_npz, read_run
 
 
@@ -30,12 +28,13 @@ def resumed_args(args: argparse.Namespace) -> argparse.Namespace:
                    "nudge": run.get("nudge", {}).get("enabled", False),
                    "scan_margin": run.get("nudge", {}).get("scan_margin", 0.0),
                    "clearance": 1000 * run.get("clearance", 0.004)}
-        # runs before the camera options had one D435 0.6 m above the rim
-        camera = {**asdict(CameraSpec.d435()), **run.get("camera", {})}
-        resumed["camera"] = f"{camera['width']}x{camera['height']}"
-        resumed["camera_views"] = ";".join(f"{x!r},{y!r}" for x, y in camera["views"])
-        resumed["camera_fovy"] = camera["fovy_deg"]
-        resumed["camera_height"] = camera["height_above_rim"]
+        from twin.cell import CameraSpec
+
+        camera = CameraSpec.from_record(run.get("camera"))  # before camera options: D435
+        resumed["camera"] = f"{camera.width}x{camera.height}"
+        resumed["camera_views"] = ";".join(f"{x!r},{y!r}" for x, y in camera.views)
+        resumed["camera_fovy"] = camera.fovy_deg
+        resumed["camera_above_rim"] = camera.height_above_rim
     except (KeyError, TypeError) as exc:
         raise RunDirError(f"run '{args.out}' lacks the settings to resume it: {exc}") from None
     return argparse.Namespace(**{**vars(args), **resumed})

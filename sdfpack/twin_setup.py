@@ -110,11 +110,11 @@ def twin_clearance(args: argparse.Namespace) -> float:
 def twin_camera(args: argparse.Namespace) -> CameraSpec:
     """The scan cameras of a twin run: ``--camera WxH`` [px], ``--camera-views X,Y;...``,
     the cameras' offsets from the container centre [m], ``--camera-fovy`` [deg] and
-    ``--camera-height`` [m] above the rim (default: :class:`twin.cell.CameraSpec`'s one
+    ``--camera-above-rim`` [m] above the rim (default: :class:`twin.cell.CameraSpec`'s one
     640x480 camera over the centre).
 
     Raises:
-        InvalidInputError: a malformed or implausible size or view.
+        InvalidInputError: a malformed or implausible size, view, field of view or height.
     """
     from twin.cell import CAMERA_ABOVE_RIM_M, CAMERA_FOVY_DEG, CAMERA_SIDE_PX, CameraSpec
 
@@ -141,11 +141,11 @@ def twin_camera(args: argparse.Namespace) -> CameraSpec:
     lo, hi = CAMERA_FOVY_DEG
     if not lo <= fovy <= hi:  # NaN fails too
         raise InvalidInputError(f"--camera-fovy must be in [{lo:g}, {hi:g}] degrees, got {fovy}")
-    above = getattr(args, "camera_height", None)
+    above = getattr(args, "camera_above_rim", None)
     above = CameraSpec.height_above_rim if above is None else above
     lo, hi = CAMERA_ABOVE_RIM_M
     if not lo <= above <= hi:
-        raise InvalidInputError(f"--camera-height must be in [{lo:g}, {hi:g}] m above the rim, "
+        raise InvalidInputError(f"--camera-above-rim must be in [{lo:g}, {hi:g}] m above the rim, "
                                 f"got {above}")
     return CameraSpec(width=width, height=height, fovy_deg=fovy, height_above_rim=above,
                       views=offsets)

@@ -84,9 +84,9 @@ def test_pack_replays_a_sequence_file_case(tmp_path: Path) -> None:
         (["--camera-views", "0,0;0.9,0"], "within 0.5 m of the container centre"),
         (["--camera-fovy", "0.5"], "--camera-fovy must be in [1, 120] degrees"),
         (["--camera-fovy", "nan"], "--camera-fovy must be in [1, 120] degrees"),
-        (["--camera-height", "20"], "--camera-height must be in [0.1, 10] m"),
+        (["--camera-above-rim", "20"], "--camera-above-rim must be in [0.1, 10] m"),
         (["--mode", "physics", "--camera-fovy", "3"],
-         "no scan camera sees part of the 32 x 32 cm container"),
+         "part of the 32 x 32 cm container is outside every scan camera"),
     ],
 )
 def test_bad_input_gives_one_line_error_and_status_2(tmp_path: Path, args: list[str],

@@ -26,6 +26,7 @@ from sdfpack.record import (
     video_options,
 )
 from twin import render
+from twin.cell import CameraSpec, Cell
 from twin.inset import colour_map, paste_inset, run_insets
 from twin.lowpoly import VISUAL_GROUP
 from twin.render import FrameRenderer
@@ -160,6 +161,26 @@ def test_missing_and_truncated_run(runs: Path, tmp_path: Path) -> None:
 def test_geometric_run_has_no_trajectory(runs: Path, tmp_path: Path) -> None:
     with pytest.raises(RunDirError, match="run has no trajectory: record needs a physics"):
         record(runs / "geometric", tmp_path / "x.mp4", VideoOptions(width=160, height=120))
+
+
+def test_replay_rebuilds_the_cameras_the_run_recorded(runs: Path, tmp_path: Path) -> None:
+    run = read_run(runs / "robot")
+    _, qpos = load_trajectory(run)
+    objects = run_objects(run)
+    cell, model = build_replay_model(run, objects, qpos.shape[1], (320, 240))
+    assert cell.camera == CameraSpec.from_record(run.run["camera"]) == CameraSpec()
+    old = tmp_path / "old"
+    shutil.copytree(runs / "robot", old)
+    recorded = json.loads((old / "run.json").read_text())
+    del recorded["camera"]  # as runs before the camera options: their D435
+    (old / "run.json").write_text(json.dumps(recorded))
+    cell, model = build_replay_model(read_run(old), objects, qpos.shape[1], (320, 240))
+    assert cell.camera == CameraSpec.d435()
+    assert model.cam(Cell.CAMERA).fovy[0] == pytest.approx(58.0)
+    recorded["camera"] = {"width": "wide"}
+    (old / "run.json").write_text(json.dumps(recorded))
+    with pytest.raises(RunDirError, match="bad camera record"):
+        build_replay_model(read_run(old), objects, qpos.shape[1], (320, 240))
 
 
 def test_other_cell_layout(runs: Path, tmp_path: Path) -> None:

@@ -102,7 +102,7 @@ def test_a_run_with_several_cameras_records_and_resumes_them(tmp_path: Path) -> 
 
     run_dir = tmp_path / "cams"
     assert main(["pack", "--mode", "physics", "--max-objects", "2", "--camera", "320x240",
-                 "--camera-views", "0,0;0.1,-0.1", "--camera-fovy", "40", "--camera-height",
+                 "--camera-views", "0,0;0.1,-0.1", "--camera-fovy", "40", "--camera-above-rim",
                  "0.8", "--out", str(run_dir)]) == 0
     camera = read_run(run_dir).run["camera"]
     assert (camera["width"], camera["height"]) == (320, 240)
@@ -123,9 +123,16 @@ def test_a_run_recorded_before_the_camera_options_resumes_with_its_d435(tmp_path
     from twin.cell import CameraSpec
 
     run_dir = tmp_path / "old"
-    assert main(["pack", "--max-objects", "2", "--out", str(run_dir)]) == 0
+    assert main(["pack", "--mode", "physics", "--max-objects", "2", "--out", str(run_dir)]) == 0
     _crash_after(run_dir, 1)
     run = json.loads((run_dir / "run.json").read_text())
-    assert "camera" not in run  # a geometric run, like every run before the camera options
+    assert CameraSpec.from_record(run["camera"]) == CameraSpec()
+    del run["camera"]  # what physics and robot runs recorded before the camera options
+    (run_dir / "run.json").write_text(json.dumps(run))
     spec = twin_camera(resumed_args(argparse.Namespace(out=run_dir, resume=True)))
     assert spec == CameraSpec.d435() and spec != CameraSpec()
+    run["camera"] = {"width": 320, "height": 240, "views": [[0.0, 0.0]]}  # sizes only
+    (run_dir / "run.json").write_text(json.dumps(run))
+    spec = twin_camera(resumed_args(argparse.Namespace(out=run_dir, resume=True)))
+    assert spec == CameraSpec.d435(width=320, height=240)
+    assert main(["pack", "--resume", "--out", str(run_dir)]) == 0  # and it runs on

@@ -301,7 +301,7 @@ def test_crossings_count_inside_the_margin_band_only_where_no_point_is_farther_i
 
 
 def test_the_overhead_camera_sees_more_of_the_box_scene_than_a_d435() -> None:
-    """The cell's default camera, 2 m up with a narrow lens, looks almost straight down: the
+    """The cell's default camera, 3 m up with a narrow lens, looks almost straight down: the
     towers hide less floor than under a D435's wide lens 0.6 m up, at finer pixels."""
     overhead, d435 = scan_boxes(CONTAINER, BOXES), _scan_boxes(BOXES)
     truth = _analytic(CONTAINER)

@@ -114,13 +114,30 @@ def test_the_scan_camera_frames_the_container_or_the_cell_is_an_error() -> None:
     wide = ContainerSpec(width=0.45, depth=0.32, height=0.20)  # the issue's other size
     cell = build_cell(wide)
     half_x, half_y = cell.camera.footprint(cell.camera.height_above_rim)
-    assert half_x >= 0.225 and half_y >= 0.16  # its rim fits the default image
-    with pytest.raises(InvalidInputError, match="no scan camera sees part of the 60 x 40 cm"):
+    assert half_x >= 0.225 and half_y >= 0.16  # its rim fits the default image...
+    model = cell.spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    data.qpos[:7] = SCAN_QPOS
+    mujoco.mj_forward(model, data)
+    with ScanCamera(cell, model) as camera:
+        scan = camera.scan(data)
+    assert scan.observed.all()  # ...which really shows all of its floor, the long side along x
+    np.testing.assert_allclose(scan.heightmap, 0.0, atol=1e-3)
+    with pytest.raises(InvalidInputError, match="part of the 32 x 45 cm container is outside"):
+        build_cell(ContainerSpec(width=0.32, depth=0.45, height=0.20))
+    with pytest.raises(InvalidInputError, match="part of the 60 x 40 cm container is outside"):
         build_cell(ContainerSpec(width=0.60, depth=0.40, height=0.30))
     corners = ((-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1))
     build_cell(camera=CameraSpec(views=corners))  # together the four narrow views see it all
-    with pytest.raises(InvalidInputError, match="no scan camera sees part"):
+    with pytest.raises(InvalidInputError, match="is outside every scan camera's image"):
         build_cell(camera=CameraSpec(views=corners[:2]))
+    # Two views side by side leaving a 1 mm strip between 1.5 and 2.5 mm off the centre,
+    # no cell corner in it: the check tests the footprints' own edges too.
+    strip = ((0.0015 - half_x, 0.0), (0.0025 + half_x, 0.0))
+    with pytest.raises(InvalidInputError, match="is outside every scan camera's image"):
+        build_cell(camera=CameraSpec(views=strip))
+    build_cell(camera=CameraSpec(views=((0.002 - half_x, 0.0), (0.002 + half_x, 0.0))))
     for bad, message in (({"fovy_deg": 0.5}, "field of view"), ({"fovy_deg": np.nan}, "field"),
                          ({"height_above_rim": 20.0}, "above the rim"),
                          ({"width": 4}, "each side must be")):

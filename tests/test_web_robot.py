@@ -80,7 +80,7 @@ def test_robot_nodes_follow_the_trajectory(app: ReplayApp, robot_run: Path) -> N
         c = app.run.run["container"]
         origin = np.array([0.52 - c["width"] / 2, -c["depth"] / 2, -0.10])  # CellLayout
         # viser skips a new position np.allclose to the old one (rtol 1e-5): ~4 um here
-        np.testing.assert_allclose(node.position, d.geom_xpos[g] - origin, atol=1e-5)
+        np.testing.assert_allclose(node.position, d.geom_xpos[g] - origin, rtol=1e-5, atol=1e-8)
         assert node.visible
         positions.append(np.array(node.position))
     assert not np.allclose(positions[0], positions[1], rtol=0, atol=1e-12)
@@ -88,7 +88,7 @@ def test_robot_nodes_follow_the_trajectory(app: ReplayApp, robot_run: Path) -> N
     robot.show_frame(len(robot.chunk(1)) // 2)  # mid pick-and-place: far from the scan pose
     assert np.linalg.norm(np.array(node.position) - positions[1]) > 0.05
     app.select_step(0)  # a step change goes back to that step's last frame
-    np.testing.assert_allclose(node.position, positions[0], atol=1e-5)
+    np.testing.assert_allclose(node.position, positions[0], rtol=1e-5, atol=1e-8)
     robot.checkbox.value = False
     assert _wait(lambda: not node.visible, timeout=5.0)
     robot.checkbox.value = True

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from planner.cell_max import SIDE_TOL
 from planner.container import ContainerSpec
 from planner.scan import ScanResult, heightmap_from_frames
 from twin.camera import ScanCamera
@@ -36,8 +37,8 @@ def box_heightmap(container: ContainerSpec, boxes: Sequence[Box],
     heights = np.zeros(container.grid_shape)
     edges = np.arange(container.nx + 1) * container.cell_xy
     for x0, y0, x1, y1, top in boxes:
-        xs = (edges[1:] - margin > x0 + 1e-9) & (edges[:-1] + margin < x1 - 1e-9)
-        ys = (edges[1:] - margin > y0 + 1e-9) & (edges[:-1] + margin < y1 - 1e-9)
+        xs = (edges[1:] - margin > x0 + SIDE_TOL) & (edges[:-1] + margin < x1 - SIDE_TOL)
+        ys = (edges[1:] - margin > y0 + SIDE_TOL) & (edges[:-1] + margin < y1 - SIDE_TOL)
         heights[np.ix_(xs, ys)] = np.maximum(heights[np.ix_(xs, ys)], top)
     return heights
 

@@ -11,8 +11,10 @@ the inner floor corner, x/y along the walls, z up) in the world.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -81,10 +83,27 @@ class CameraSpec:
                                     f"got {self.height_above_rim}")
 
     @classmethod
-    def d435(cls, **changes) -> CameraSpec:
+    def d435(cls, **changes: Any) -> CameraSpec:
         """A RealSense D435's depth lens (58 deg vertical) 0.6 m above the rim; ``changes``:
         other fields."""
         return cls(**{"fovy_deg": 58.0, "height_above_rim": 0.60, **changes})
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any] | None) -> CameraSpec:
+        """The cameras a run recorded (``run.json["camera"]``, the fields of this class);
+        runs recorded before the camera options (no record, or fields missing) had one D435.
+
+        Raises:
+            InvalidInputError: a malformed record.
+        """
+        fields = {**asdict(cls.d435()), **(record or {})}
+        try:
+            views = tuple((float(x), float(y)) for x, y in fields["views"])
+            return cls(width=int(fields["width"]), height=int(fields["height"]),
+                       fovy_deg=float(fields["fovy_deg"]),
+                       height_above_rim=float(fields["height_above_rim"]), views=views)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"bad camera record {dict(record or {})!r}: {exc}") from None
 
     def footprint(self, distance: float) -> tuple[float, float]:
         """Half width and half height [m] of what the image shows on a plane ``distance``
@@ -193,21 +212,30 @@ def _add_container(world: mujoco.MjsBody, container: ContainerSpec, layout: Cell
                    rgba=[0.72, 0.64, 0.52, 1.0])
 
 
-def _check_in_view(camera: CameraSpec, container: ContainerSpec) -> None:
+def check_in_view(camera: CameraSpec, container: ContainerSpec) -> None:
     """Raises :class:`InvalidInputError` unless every point of the container's rim
-    rectangle is in some camera's image."""
+    rectangle is in some camera's image (exact: tested at every footprint edge and between).
+    """
     half_x, half_y = camera.footprint(camera.height_above_rim)
-    xs = np.linspace(-container.width / 2, container.width / 2, container.nx + 1)
-    ys = np.linspace(-container.depth / 2, container.depth / 2, container.ny + 1)
+    views = np.asarray(camera.views, dtype=float)
+
+    def samples(half_side: float, offsets: np.ndarray, half_image: float) -> np.ndarray:
+        edges = np.concatenate([[-half_side, half_side], offsets - half_image,
+                                offsets + half_image])
+        edges = np.unique(np.clip(edges, -half_side, half_side))
+        return np.concatenate([edges, (edges[1:] + edges[:-1]) / 2])
+
+    xs = samples(container.width / 2, views[:, 0], half_x)
+    ys = samples(container.depth / 2, views[:, 1], half_y)
     x, y = (g.reshape(-1, 1) for g in np.meshgrid(xs, ys, indexing="ij"))
-    dx, dy = np.asarray(camera.views, dtype=float).T
-    seen = (np.abs(x - dx) <= half_x + 1e-9) & (np.abs(y - dy) <= half_y + 1e-9)
+    seen = (np.abs(x - views[:, 0]) <= half_x + 1e-9) & (np.abs(y - views[:, 1]) <= half_y + 1e-9)
     if not seen.any(axis=1).all():
         raise InvalidInputError(
-            f"no scan camera sees part of the {container.width * 100:g} x "
-            f"{container.depth * 100:g} cm container (field of view {camera.fovy_deg:g} deg, "
-            f"{camera.height_above_rim:g} m above the rim): widen --camera-fovy or raise "
-            f"--camera-height"
+            f"part of the {container.width * 100:g} x {container.depth * 100:g} cm container is "
+            f"outside every scan camera's image ({camera.width}x{camera.height} px, "
+            f"{camera.fovy_deg:g} deg, {camera.height_above_rim:g} m above the rim: "
+            f"{2 * half_x * 100:.0f} x {2 * half_y * 100:.0f} cm at the rim); widen "
+            f"--camera-fovy, raise --camera-above-rim or move --camera-views"
         )
 
 
@@ -226,6 +254,7 @@ def build_cell(container: ContainerSpec | None = None, layout: CellLayout | None
     container = container or ContainerSpec()
     layout = layout or CellLayout()
     camera = camera or CameraSpec()
+    check_in_view(camera, container)
     spec = mujoco.MjSpec.from_file(str(SCENES_DIR / "cell_world.xml"))
     arm = mujoco.MjSpec.from_file(str(panda_xml()))
     tool = mujoco.MjSpec.from_file(str(SCENES_DIR / "suction_tool.xml"))
@@ -241,7 +270,6 @@ def build_cell(container: ContainerSpec | None = None, layout: CellLayout | None
     T_world_container = np.eye(4)
     T_world_container[:3, 3] = origin
 
-    _check_in_view(camera, container)
     rim = layout.container_floor_z + container.height
     for name, (dx, dy) in zip(cell_camera_names(camera), camera.views, strict=True):
         spec.worldbody.add_camera(name=name, pos=[cx + dx, cy + dy, rim + camera.height_above_rim],

@@ -15,8 +15,9 @@ import mujoco
 import numpy as np
 
 from planner.container import ContainerSpec
+from planner.errors import InvalidInputError
 from twin.bodies import add_object_body
-from twin.cell import Cell, build_cell
+from twin.cell import CameraSpec, Cell, build_cell
 from twin.lowpoly import decimate_visual_meshes
 from twin.physics import PARKING_PITCH, PARKING_Z, ObjectModel
 from twin.runlog import RunData, RunDirError
@@ -63,7 +64,11 @@ def build_replay_model(run: RunData, objects: Mapping[str, ObjectModel], nq: int
         container = ContainerSpec(**run.run["container"])
     except (KeyError, TypeError, ValueError) as exc:
         raise RunDirError(f"run '{run.path}': bad container record: {exc}") from None
-    cell = build_cell(container)
+    try:
+        camera = CameraSpec.from_record(run.run.get("camera"))
+        cell = build_cell(container, camera=camera)
+    except InvalidInputError as exc:
+        raise RunDirError(f"run '{run.path}': {exc}") from None
     apply_physics_options(spec := cell.spec)
     decimate_visual_meshes(spec, spec.copy().compile(), ROBOT_PREFIX, ROBOT_KEEP,
                            ROBOT_MIN_FACES)

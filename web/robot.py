@@ -16,6 +16,9 @@ import mujoco
 import numpy as np
 import viser
 
+from planner.container import ContainerSpec
+from planner.errors import InvalidInputError
+from twin.cell import ARM_JOINTS, HOME_QPOS, CameraSpec, build_cell
 from twin.runlog import RunData, RunDirError
 
 ARM_DOF = 7
@@ -72,12 +75,11 @@ def _geom_rgb(model: mujoco.MjModel, g: int) -> tuple[int, int, int]:
 
 
 @cache
-def _arm_model(container: tuple[tuple[str, float], ...]) -> tuple[mujoco.MjModel, np.ndarray]:
-    """The compiled arm-only cell and ``T_container_world``, per container record."""
-    from planner.container import ContainerSpec
-    from twin.cell import ARM_JOINTS, build_cell
-
-    cell = build_cell(ContainerSpec(**dict(container)))
+def _arm_model(container: tuple[tuple[str, float], ...], camera: CameraSpec
+               ) -> tuple[mujoco.MjModel, np.ndarray]:
+    """The compiled arm-only cell and ``T_container_world``, per container record and the
+    run's cameras."""
+    cell = build_cell(ContainerSpec(**dict(container)), camera=camera)
     model = cell.spec.compile()
     adr = [int(model.joint(j).qposadr[0]) for j in ARM_JOINTS]
     assert adr == list(range(ARM_DOF)), f"arm joints are not qpos[0:7]: {adr}"
@@ -100,7 +102,11 @@ class RobotView:
         if first < ARM_DOF:
             raise RunDirError(f"run '{run.path}': object qpos starts at {first}, inside the arm")
         items = tuple(sorted((k, float(v)) for k, v in run.run["container"].items()))
-        self.model, self._T_cw = _arm_model(items)
+        try:
+            camera = CameraSpec.from_record(run.run.get("camera"))
+            self.model, self._T_cw = _arm_model(items, camera)
+        except InvalidInputError as exc:
+            raise RunDirError(f"run '{run.path}': {exc}") from None
         self.data = mujoco.MjData(self.model)
         self.geoms: list[int] = []
         self.nodes: dict[str, viser.MeshHandle] = {}
@@ -152,8 +158,6 @@ class RobotView:
     def _qpos(self, index: int, frame: int) -> np.ndarray:
         """Arm qpos at ``frame`` of step ``index``; an empty chunk takes an earlier step's
         last frame, else the home pose."""
-        from twin.cell import HOME_QPOS
-
         q = self.chunk(index)
         if len(q):
             return q[int(np.clip(frame, 0, len(q) - 1))]
