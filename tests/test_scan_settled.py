@@ -13,6 +13,7 @@ from planner.episode import StepRecord, run_episode
 from planner.packer import PackerConfig
 from planner.scan import heightmap_from_depth
 from sdfpack.twin_setup import twin_executor, twin_shapes
+from twin.cell import CameraSpec
 from twin.truth import settled_heightmap
 
 # Curved objects (on their natural rest) among boxes: steep flanks between pixels.
@@ -56,3 +57,16 @@ def test_scans_of_settled_objects_match_the_analytic_heightmap() -> None:
     assert np.mean(within) > np.mean(pixels_within), (within, pixels_within)
     # ...and joining pixels never makes up height: seen cells are not above the truth.
     assert max(above) <= 0.002, f"share of seen cells above the truth per step: {above}"
+
+
+def test_scans_of_a_full_bin_episode_match_on_98_percent_of_the_cells() -> None:
+    """A whole 35-object physics episode (seed 0, 28 placements): over all its scans >= 98 %
+    of the cells within one z cell of the settled scene (measured 98.50 %; single scans of
+    the full bin go down to 97.4 %: objects reaching less than a pixel into a cell)."""
+    from benchmarks.scan_settled import measure_episode
+
+    episode = measure_episode(0, CameraSpec(), 35, Console(quiet=True))
+    within = np.asarray(episode.within)[:, 1]  # the scan's column
+    assert len(within) >= 20, "a full bin takes 20 and more placements"
+    assert within.mean() >= 0.98, f"cells within one z cell per step: {within}"
+    assert within.min() >= 0.95, f"cells within one z cell per step: {within}"
