@@ -96,14 +96,14 @@ class CameraSpec:
         Raises:
             InvalidInputError: a malformed record.
         """
-        fields = {**asdict(cls.d435()), **(record or {})}
         try:
+            fields = {**asdict(cls.d435()), **(record or {})}
             views = tuple((float(x), float(y)) for x, y in fields["views"])
             return cls(width=int(fields["width"]), height=int(fields["height"]),
                        fovy_deg=float(fields["fovy_deg"]),
                        height_above_rim=float(fields["height_above_rim"]), views=views)
         except (TypeError, ValueError) as exc:
-            raise InvalidInputError(f"bad camera record {dict(record or {})!r}: {exc}") from None
+            raise InvalidInputError(f"bad camera record {record!r}: {exc}") from None
 
     def footprint(self, distance: float) -> tuple[float, float]:
         """Half width and half height [m] of what the image shows on a plane ``distance``
