@@ -10,6 +10,7 @@ import pytest
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
+from planner.scan import DepthFrame, ScanResult
 from twin.camera import ScanCamera
 from twin.cell import HOME_QPOS, CameraSpec, Cell, build_cell
 from twin.robot import SCAN_QPOS
@@ -94,17 +95,20 @@ def test_scan_camera_renders_the_empty_container_floor() -> None:
     assert rgb.std() > 5  # an image with content, not a blank frame
 
 
-def test_every_scan_view_sees_the_empty_container_clear_of_the_parked_arm() -> None:
-    camera = CameraSpec(views=((0.0, 0.0), (-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1)))
-    cell = build_cell(camera=camera)
+def _scan_with_the_arm_parked(cell: Cell) -> tuple[list[DepthFrame], ScanResult]:
+    """Every scan camera's frame of ``cell`` with the arm at its scan pose, and the scan."""
     model = cell.spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     data.qpos[:7] = SCAN_QPOS
     mujoco.mj_forward(model, data)
     with ScanCamera(cell, model) as cameras:
-        frames = cameras.frames(data)
-        scan = cameras.scan(data)
+        return cameras.frames(data), cameras.scan(data)
+
+
+def test_every_scan_view_sees_the_empty_container_clear_of_the_parked_arm() -> None:
+    camera = CameraSpec(views=((0.0, 0.0), (-0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (0.1, -0.1)))
+    frames, scan = _scan_with_the_arm_parked(build_cell(camera=camera))
     assert len(frames) == 5 and len({f.T_container_camera[0, 3] for f in frames}) == 3
     assert scan.observed.all()
     np.testing.assert_allclose(scan.heightmap, 0.0, atol=1e-3)
@@ -115,13 +119,7 @@ def test_the_scan_camera_frames_the_container_or_the_cell_is_an_error() -> None:
     cell = build_cell(wide)
     half_x, half_y = cell.camera.footprint(cell.camera.height_above_rim)
     assert half_x >= 0.225 and half_y >= 0.16  # its rim fits the default image...
-    model = cell.spec.compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-    data.qpos[:7] = SCAN_QPOS
-    mujoco.mj_forward(model, data)
-    with ScanCamera(cell, model) as camera:
-        scan = camera.scan(data)
+    _, scan = _scan_with_the_arm_parked(cell)
     assert scan.observed.all()  # ...which really shows all of its floor, the long side along x
     np.testing.assert_allclose(scan.heightmap, 0.0, atol=1e-3)
     with pytest.raises(InvalidInputError, match="part of the 32 x 45 cm container is outside"):
