@@ -9,7 +9,7 @@ heights in z voxels, TSDF in xy cells, areas in xy cells squared.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -122,18 +122,22 @@ def tsdf_column_sums(
 def sdf_min(
     shape: ObjectShape, oriented: OrientedShape, fmap: FeasibilityMap, ctx: ScoringContext
 ) -> CostMap:
-    """SDF-minimisation (paper Eq. 1, plus Eq. 2's size term in controllable order)."""
+    """SDF-minimisation (paper Eq. 1, plus Eq. 2's size term in controllable order).
+
+    A term whose weight is zero is left out (and the TSDF is then not read)."""
     weights, container = ctx.weights, ctx.container
     w, d = oriented.footprint
     box_voxels = w * d * max(1, round(oriented.height / container.cell_z))
-    terms = {
-        "tsdf": weights.alpha / oriented.voxel_count * tsdf_column_sums(oriented, fmap, ctx),
-        "regularity": np.full(
+    terms = {}
+    if weights.alpha != 0.0:
+        terms["tsdf"] = (weights.alpha / oriented.voxel_count
+                         * tsdf_column_sums(oriented, fmap, ctx))
+    if weights.beta != 0.0:
+        terms["regularity"] = np.full(
             fmap.z.shape, weights.beta * (1.0 - np.cbrt(oriented.voxel_count / box_voxels))
-        ),
-        "height": weights.gamma * _z_cells(fmap, container),
-    }
-    if ctx.size_balance:
+        )
+    terms["height"] = weights.gamma * _z_cells(fmap, container)
+    if ctx.size_balance and weights.delta != 0.0:
         terms["size_balance"] = np.full(
             fmap.z.shape, weights.delta * size_ratio(shape, oriented, container)
         )
@@ -249,6 +253,30 @@ def random_fit(
     return _finish(fmap, {"random": ctx.rng.random(fmap.z.shape)})
 
 
+SDF_ABLATIONS: dict[str, dict[str, float]] = {
+    "sdf_no_tsdf": {"alpha": 0.0},
+    "sdf_no_tsdf_reg": {"alpha": 0.0, "beta": 0.0},
+    "sdf_no_balance": {"delta": 0.0},
+}
+"""The paper's ablation rows: SDF-Min with the named weights set to zero (without
+the TSDF term; without the TSDF and regularity terms; without size balancing)."""
+
+
+def sdf_ablation(name: str) -> HeuristicFn:
+    """SDF-Min with the weights of ablation ``name`` (a key of :data:`SDF_ABLATIONS`) zeroed.
+
+    A zeroed term is left out of the cost; without the TSDF term no TSDF is built."""
+    zeroed = SDF_ABLATIONS[name]
+
+    def ablated(shape: ObjectShape, oriented: OrientedShape, fmap: FeasibilityMap,
+                ctx: ScoringContext) -> CostMap:
+        return sdf_min(shape, oriented, fmap, replace(ctx, weights=replace(ctx.weights, **zeroed)))
+
+    ablated.__name__ = name
+    ablated.__doc__ = f"SDF-Min with {', '.join(zeroed)} = 0 (ablation row)."
+    return ablated
+
+
 HEURISTICS: dict[str, HeuristicFn] = {
     "sdf": sdf_min,
     "hm": heightmap_min,
@@ -256,10 +284,19 @@ HEURISTICS: dict[str, HeuristicFn] = {
     "dblf": dblf,
     "first_fit": first_fit,
     "random": random_fit,
+    **{name: sdf_ablation(name) for name in SDF_ABLATIONS},
 }
 """Placement heuristics by name. Genetic-DBL (an order search) lives in planner.genetic."""
 
-NEEDS_TSDF = frozenset({"sdf"})
+NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance"})
+
+METHOD_LABELS: dict[str, str] = {
+    "random": "Random", "first_fit": "First-Fit", "dblf": "DBLF", "mta": "MTA", "hm": "HM",
+    "sdf": "SDF-Min", "genetic_dblf": "Genetic-DBL", "sdf_no_tsdf": "SDF-Min w/o TSDF",
+    "sdf_no_tsdf_reg": "SDF-Min w/o TSDF & regularity",
+    "sdf_no_balance": "SDF-Min w/o size balancing",
+}
+"""Display names of the methods, in the order reports list them (the paper's tables)."""
 
 
 def get_heuristic(name: str) -> HeuristicFn:

@@ -9,10 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.heuristics import METHOD_LABELS
 from sdfpack.bench_records import CaseRecord
 
-METHOD_ORDER: tuple[str, ...] = ("random", "first_fit", "dblf", "mta", "hm", "sdf", "genetic_dblf")
-"""Row order of the tables (as in the paper)."""
+METHOD_ORDER: tuple[str, ...] = tuple(METHOD_LABELS)
+"""Row order of the tables (as in the paper, the ablation rows last)."""
 
 ORDER_TITLES: dict[str, str] = {
     "fixed": "Fixed packing order (paper Table I)",

@@ -16,13 +16,16 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
+from planner.heuristics import METHOD_LABELS
 from sdfpack.bench_records import CaseRecord, load_records, write_atomic, write_csv
-from sdfpack.bench_stats import ORDER_TITLES, MethodRow, TimingRow, summarize, timing_rows
-
-METHOD_LABELS: dict[str, str] = {
-    "random": "Random", "first_fit": "First-Fit", "dblf": "DBLF", "mta": "MTA", "hm": "HM",
-    "sdf": "SDF-Min", "genetic_dblf": "Genetic-DBL",
-}
+from sdfpack.bench_stats import (
+    METHOD_ORDER,
+    ORDER_TITLES,
+    MethodRow,
+    TimingRow,
+    summarize,
+    timing_rows,
+)
 
 
 def _cells(row: MethodRow) -> list[str]:
@@ -70,7 +73,7 @@ def _twin_rows(records: Sequence[CaseRecord], order: str) -> list[list[str]]:
     for r in records:
         if r.order == order and r.twin is not None:
             by_method.setdefault(r.method, []).append(r)
-    rank = {m: i for i, m in enumerate(METHOD_LABELS)}
+    rank = {m: i for i, m in enumerate(METHOD_ORDER)}
     rows = []
     for method in sorted(by_method, key=lambda m: (rank.get(m, len(rank)), m)):
         twins = [r.twin for r in by_method[method] if r.twin is not None]

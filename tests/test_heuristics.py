@@ -10,6 +10,7 @@ from planner.feasibility import StabilityParams, apply_placement, feasibility_ma
 from planner.heuristics import (
     HEURISTICS,
     NEEDS_TSDF,
+    SDF_ABLATIONS,
     ScoringContext,
     SdfWeights,
     dblf,
@@ -73,10 +74,28 @@ def _rough_heightmap(container, seed=3):
 
 
 def test_registry_names():
-    assert set(HEURISTICS) == {"sdf", "hm", "mta", "dblf", "first_fit", "random"}
+    assert set(HEURISTICS) == {"sdf", "hm", "mta", "dblf", "first_fit", "random",
+                               "sdf_no_tsdf", "sdf_no_tsdf_reg", "sdf_no_balance"}
     assert get_heuristic("dblf") is dblf
     assert get_heuristic("sdf") is sdf_min
-    assert frozenset({"sdf"}) == NEEDS_TSDF
+    assert frozenset({"sdf", "sdf_no_balance"}) == NEEDS_TSDF
+
+
+@pytest.mark.parametrize("name", sorted(SDF_ABLATIONS))
+def test_an_ablation_is_sdf_min_without_its_terms(container, make_t, name):
+    """Each ablation row scores as full SDF-Min minus the zeroed terms, which it leaves out
+    (and the rows without the TSDF term need no TSDF)."""
+    dropped = {"alpha": "tsdf", "beta": "regularity", "delta": "size_balance"}
+    gone = {dropped[w] for w in SDF_ABLATIONS[name]}
+    hm = _rough_heightmap(container, seed=7)
+    shape = make_t(7, 3, 3, 0.05, 0.02)
+    fmap, full = _score("sdf", shape, hm, container, size_balance=True)
+    _, ablated = _score(name, shape, hm, container, size_balance=True)
+    assert set(ablated.terms) == set(full.terms) - gone
+    expected = full.cost - sum(np.nan_to_num(full.terms[t]) for t in gone)
+    np.testing.assert_allclose(ablated.cost[fmap.feasible], expected[fmap.feasible], rtol=1e-12)
+    assert np.isposinf(ablated.cost[~fmap.feasible]).all()
+    assert (name in NEEDS_TSDF) == ("tsdf" not in gone)
 
 
 def test_unknown_method_lists_valid_names():

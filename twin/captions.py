@@ -5,10 +5,10 @@ Plain ASCII plus the middle dot: Pillow's built-in font has no superscripts or d
 
 from __future__ import annotations
 
+from planner.heuristics import METHOD_LABELS
 from twin.runlog import RunData
 
-METHODS = {"sdf": "SDF-Pack (SDF-Min)", "hm": "HM", "mta": "MTA", "dblf": "DBLF",
-           "first_fit": "First-Fit", "random": "Random", "genetic_dblf": "Genetic-DBL"}
+METHODS = {**METHOD_LABELS, "sdf": "SDF-Pack (SDF-Min)"}
 
 
 def _container(run: RunData) -> str:
