@@ -17,6 +17,7 @@ from rich.console import Console
 from rich.table import Table
 
 from planner.heuristics import METHOD_LABELS
+from sdfpack.bench_plots import PLOTS_DIR, write_plots
 from sdfpack.bench_records import CaseRecord, load_records, write_atomic, write_csv
 from sdfpack.bench_stats import (
     METHOD_ORDER,
@@ -91,14 +92,38 @@ def _twin_rows(records: Sequence[CaseRecord], order: str) -> list[list[str]]:
     return rows
 
 
+PAPER_PROTOCOL_CASES = 1000 * 7 * 3
+"""The paper's full protocol: 1000 sequences x 7 methods x 3 buffer settings."""
+
+
+def protocol_rate(records: Sequence[CaseRecord]) -> str:
+    """The measured rate (one worker is one core) and the core-hours the paper's full
+    protocol would take at it, or "" without records."""
+    if not records:
+        return ""
+    groups: dict[tuple[str, str], list[float]] = {}
+    for r in records:
+        groups.setdefault((r.method, r.order), []).append(r.wall_time)
+    core_seconds = sum(sum(times) for times in groups.values())
+    per_case = float(np.mean([np.mean(times) for times in groups.values()]))
+    return (f"{len(records)} cases took {core_seconds / 3600:.2f} core-hours of worker time, "
+            f"{per_case:.1f} s per case on average over the {len(groups)} (method, order) "
+            f"pairs ({3600 / per_case:.0f} cases per core-hour). At that rate the paper's "
+            f"full protocol (1000 sequences x 7 methods x 3 settings, {PAPER_PROTOCOL_CASES} "
+            f"cases) takes {PAPER_PROTOCOL_CASES * per_case / 3600:.0f} core-hours"
+            + ("" if any(r.method == "genetic_dblf" for r in records) else
+               " (Genetic-DBL not measured here; its cases cost more)") + ".")
+
+
 def render_markdown(records: Sequence[CaseRecord], config: dict | None = None,
-                    notes: Sequence[str] = ()) -> str:
+                    notes: Sequence[str] = (), plots: Sequence[Path] = ()) -> str:
     """The text of ``RESULTS.md``.
 
     Args:
         records: every case record of the run.
         config: the run configuration (``config.json``), summarised at the top.
         notes: extra remarks listed under the tables (skipped methods, failures...).
+        plots: the figures of :func:`sdfpack.bench_plots.write_plots`, linked from the text.
     """
     lines = ["# Benchmark results", ""]
     if config:
@@ -116,11 +141,18 @@ def render_markdown(records: Sequence[CaseRecord], config: dict | None = None,
             lines += ["Execution in the twin:", ""]
             lines += _markdown_table(TWIN_HEADER, twin)
             lines.append("")
+    if plots:
+        lines += ["## Plots", ""]
+        lines += [f"![{path.stem}]({PLOTS_DIR}/{path.name})" for path in plots]
+        lines.append("")
     timing = timing_rows(records)
     if timing:
         lines += ["## SDF-Min planning time per decision", ""]
         lines += _markdown_table(TIMING_HEADER, (_timing_cells(r) for r in timing))
         lines.append("")
+    rate = protocol_rate(records)
+    if rate:
+        lines += ["## Rate", "", rate, ""]
     lines += ["## Notes", "",
               "- Packed volume: true volume of the packed objects (in physics and robot modes, "
               "of the objects inside the container at the end); the CI is Student's t on the "
@@ -156,7 +188,7 @@ def print_tables(records: Sequence[CaseRecord], console: Console) -> None:
 
 def build_report(out: Path, console: Console | None = None,
                  notes: Sequence[str] = ()) -> Path:
-    """Rebuilds ``results.csv`` and ``RESULTS.md`` from the records under ``out``.
+    """Rebuilds ``results.csv``, the plots and ``RESULTS.md`` from the records under ``out``.
 
     Args:
         out: the benchmark directory.
@@ -171,10 +203,14 @@ def build_report(out: Path, console: Console | None = None,
     config = json.loads(config_path.read_text()) if config_path.is_file() else None
     all_notes = list((config or {}).get("notes", [])) + [n for n in notes if n]
     write_csv(out, records)
+    plots = write_plots(out, records)
     path = out / "RESULTS.md"
-    write_atomic(path, render_markdown(records, config, all_notes))
+    write_atomic(path, render_markdown(records, config, all_notes, plots))
     if console is not None:
         print_tables(records, console)
+        rate = protocol_rate(records)
+        if rate:
+            console.print(rate)
         for note in all_notes:
             console.print(f"note: {note}")
     return path

@@ -9,6 +9,8 @@ import json
 import math
 from pathlib import Path
 
+import imageio
+import numpy as np
 import pytest
 import trimesh
 from rich.console import Console
@@ -94,6 +96,13 @@ def test_records_csv_and_report_are_written(serial_run: Path) -> None:
     assert report.count("| DBLF | 2 |") == 2 and report.count("| SDF-Min | 2 |") == 2
     assert "| DBLF | 2 |" in report.split("| SDF-Min")[0]  # paper order: DBLF above SDF-Min
     assert "planning time per decision" in report
+    assert "core-hours" in report.split("## Rate")[1].split("##")[0]
+    for order in ORDERS:  # geometric mode: the volume box plots only
+        plot = serial_run / "plots" / f"volume_{order}.png"
+        assert f"(plots/{plot.name})" in report
+        image = imageio.v3.imread(plot)
+        assert image.ndim == 3 and image.shape[0] > 200 and len(np.unique(image)) > 10
+    assert not list((serial_run / "plots").glob("drift_*.png"))
 
     sequences = json.loads((serial_run / "sequences.json").read_text())
     assert len(sequences["sequences"]) == CASES and sorted(sequences["objects"]) == sorted(BOXES)

@@ -14,12 +14,15 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import trimesh
 from rich.console import Console
 
 from sdfpack.bench import run_bench
 from sdfpack.bench_args import add_bench_arguments
+from sdfpack.bench_plots import drift_histogram, step_volume_curves
+from sdfpack.bench_records import load_records
 from sdfpack.bench_tasks import FAULT_ENV
 
 CONTAINER = "0.16x0.16x0.12"
@@ -103,6 +106,25 @@ def test_physics_cases_record_the_twin(process_run: Path) -> None:
     config = json.loads((process_run / "config.json").read_text())
     assert config["twin"] == {"mode": "physics", "scan": "exact", "rehearse": True,
                               "density_range": [100.0, 1000.0]}
+
+
+def test_physics_plots_show_the_records(process_run: Path) -> None:
+    """The step curves end at the mean packed volume, the drift histogram holds every
+    placement, and RESULTS.md links both."""
+    records = load_records(process_run)
+    groups = {m: [r for r in records if r.method == m] for m in ("dblf", "sdf")}
+    curves = step_volume_curves(groups, "t").axes[0].lines
+    for line, group in zip(curves, groups.values(), strict=True):
+        longest = max(len(r.twin.step_volumes) for r in group)
+        assert len(line.get_ydata()) == longest
+        final = np.mean([r.metrics.packed_volume for r in group]) * 1e6
+        assert line.get_ydata()[-1] == pytest.approx(final)
+    bars = drift_histogram(groups, "t").axes[0].patches
+    assert len(bars) == 2  # one outline per method
+    report = (process_run / "RESULTS.md").read_text()
+    for name in ("volume_fixed", "steps_fixed", "drift_fixed"):
+        assert (process_run / "plots" / f"{name}.png").stat().st_size > 5000
+        assert f"(plots/{name}.png)" in report
 
 
 def test_ray_gives_the_same_results_as_processes(boxes: Path, process_run: Path,
