@@ -3,23 +3,20 @@
 In physics and robot modes the planner plans with shapes rasterised from the collision hulls
 (``sdfpack pack --clearance MM`` adds footprint slack, default
 ``sdfpack.twin_setup.TWIN_CLEARANCE``); geometric mode plans with the objects' own shapes.
-This script packs the same built-in sequences (the seeds of ``benchmarks.twin_realisation``)
-in geometric mode with the objects' shapes, with the hull shapes, and with the hull shapes
-plus ``--clearance`` mm of slack, so the volume the twin gives up to its shapes is told
-apart from what execution costs. With ``--runs DIR`` it adds the twin runs of that
-benchmark directory.
+This script packs the built-in sequences of ``sdfpack pack --seed S`` in geometric mode with
+the objects' shapes, with the hull shapes, and with the hull shapes plus ``--clearance`` mm of
+slack, so the volume the twin gives up to its shapes is told apart from what execution costs
+(``sdfpack bench --mode physics`` measures the rest).
 
 Run from the repository root::
 
-    .venv/bin/python -m benchmarks.twin_shape_volume --seeds 20 --runs bench-twin
+    .venv/bin/python -m benchmarks.twin_shape_volume --seeds 20
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import replace
-from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
@@ -41,8 +38,6 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--method", default="sdf")
     parser.add_argument("--max-objects", type=int, default=35)
-    parser.add_argument("--runs", type=Path, default=None,
-                        help="a benchmarks.twin_realisation output folder to compare with")
     parser.add_argument("--clearance", type=float, default=4.0,
                         help="footprint slack [mm] of the third kind of shapes")
     args = parser.parse_args()
@@ -60,7 +55,6 @@ def main() -> None:
     kinds = {"object shapes (geometric mode)": shapes, "hull shapes": hull_shapes(0.0),
              f"hull shapes + {args.clearance:g} mm clearance": hull_shapes(args.clearance / 1000)}
     totals = dict.fromkeys(kinds, 0.0)
-    twin_total, twin_seeds = 0.0, 0
     for seed in range(args.seeds):
         names = [s.name for s in generate_sequences(list(shapes), 1, DEFAULT_LENGTH, seed)
                  .resolve(shapes, 0)]
@@ -69,13 +63,6 @@ def main() -> None:
                                  PackerConfig(method=args.method), max_objects=args.max_objects)
             # the packed objects' own volumes, whatever shape planned them
             totals[kind] += sum(shapes[n].volume for n in result.packed)
-        if args.runs is not None:
-            for mode in ("robot", "physics"):
-                metrics = args.runs / f"{mode}_{args.method}_{seed:03d}" / "metrics.json"
-                if metrics.is_file():
-                    twin_total += json.loads(metrics.read_text())["packed_volume"]
-                    twin_seeds += 1
-                    break
     reference = totals["object shapes (geometric mode)"]
     table = Table(title=f"geometric packing of {args.seeds} built-in sequences, {args.method}")
     table.add_column("planner shapes")
@@ -83,9 +70,6 @@ def main() -> None:
     table.add_column("vs geometric mode", justify="right")
     for kind, total in totals.items():
         table.add_row(kind, f"{total * 1e6:,.0f}", f"{total / reference:.3f}")
-    if twin_seeds == args.seeds:
-        table.add_row(f"twin runs in {args.runs}", f"{twin_total * 1e6:,.0f}",
-                      f"{twin_total / reference:.3f}")
     Console().print(table)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -21,6 +22,9 @@ RECORD_FORMAT = 1
 
 _TWIN_SERIES = ("drifts", "tilts", "step_volumes")
 """Per-placement or per-step lists of :class:`TwinMetrics` (kept out of the CSV)."""
+_ADDED_LATER = {"tilt_p95": math.nan, "failed_picks": 0, "unreachable": 0, "wall_hits": 0}
+"""Values of the :class:`TwinMetrics` fields that records of the same format written before
+them lack (read as unknown/none)."""
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,11 @@ class TwinMetrics:
         set_aside: objects not executed because every rehearsal of them missed.
         left_at_end: placed objects that were outside the container at the end.
         drift_median, drift_p95, drift_max: position drift of the executed placements [m].
+        tilt_p95: 95th percentile of their tilt [rad].
+        failed_picks: robot mode: picks that failed (the object was not lifted).
+        unreachable: robot mode: placements the arm reached no candidate pose of, or
+            dropped in transit.
+        wall_hits: robot mode: placements during which the arm or the tool touched a wall.
         time_plan, time_scan, time_settle, time_rehearse, time_other: seconds of the case in
             planning, scanning (rendering or the exact heightmap), settling the executed
             placements, rehearsing candidates, and the rest of execution (nudges, the arm).
@@ -55,6 +64,10 @@ class TwinMetrics:
     drift_median: float
     drift_p95: float
     drift_max: float
+    tilt_p95: float
+    failed_picks: int
+    unreachable: int
+    wall_hits: int
     time_plan: float
     time_scan: float
     time_settle: float
@@ -82,7 +95,7 @@ class TwinMetrics:
             TypeError: a field is missing.
         """
         names = {f.name for f in fields(cls)}
-        values = {k: v for k, v in data.items() if k in names}
+        values = {**_ADDED_LATER, **{k: v for k, v in data.items() if k in names}}
         for name in _TWIN_SERIES:
             values[name] = tuple(float(v) for v in values.get(name, ()))
         return cls(**values)

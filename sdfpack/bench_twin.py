@@ -190,6 +190,10 @@ def _twin_metrics(steps: list[dict], totals: Counter[str], step_volumes: list[fl
     realised = sum(d <= DRIFT_LIMIT and math.degrees(t) <= TILT_LIMIT_DEG
                    for d, t in zip(drifts, tilts, strict=True))
     set_aside = sum(bool(s.get("set_aside")) for s in steps)
+    errors = [str(s.get("error", "")) for s in steps]
+    failed_picks = sum(e.startswith("pick failed") for e in errors)
+    unreachable = sum(e.startswith(("no candidate reachable", "dropped in transit"))
+                      for e in errors)
     lost = sum(not s.get("in_container", False) for s in executed)
     scan = totals.get("render", 0.0) + totals.get("scan", 0.0)
     known = {"plan", "render", "scan", "settle", "rehearse"}
@@ -200,6 +204,9 @@ def _twin_metrics(steps: list[dict], totals: Counter[str], step_volumes: list[fl
         drift_median=float(np.median(drifts)) if drifts else math.nan,
         drift_p95=float(np.percentile(drifts, 95)) if drifts else math.nan,
         drift_max=max(drifts, default=math.nan),
+        tilt_p95=float(np.percentile(tilts, 95)) if tilts else math.nan,
+        failed_picks=int(failed_picks), unreachable=int(unreachable),
+        wall_hits=sum(int(s.get("arm_wall_contacts", 0) > 0) for s in executed),
         time_plan=float(totals.get("plan", 0.0)), time_scan=float(scan),
         time_settle=float(totals.get("settle", 0.0)),
         time_rehearse=float(totals.get("rehearse", 0.0)),

@@ -65,7 +65,8 @@ def _timing_cells(row: TimingRow) -> list[str]:
 
 
 TWIN_HEADER = ("Method", "Placements", "Realised (1 cm, 5 deg)", "Drift p50 / p95 [mm]",
-               "Lost", "Set aside", "s/decision", "plan / scan / settle / rehearse [s/case]")
+               "Tilt p95 [deg]", "Lost", "Set aside", "Picks failed / unreachable / wall hits",
+               "s/decision", "plan / scan / settle / rehearse [s/case]")
 
 
 def _twin_rows(records: Sequence[CaseRecord], order: str) -> list[list[str]]:
@@ -85,9 +86,14 @@ def _twin_rows(records: Sequence[CaseRecord], order: str) -> list[list[str]]:
                  if drifts.size else "n/a")
         split = " / ".join(f"{np.mean([getattr(t, f'time_{p}') for t in twins]):.1f}"
                            for p in ("plan", "scan", "settle", "rehearse"))
+        tilts = np.degrees([a for t in twins for a in t.tilts])
+        robot = " / ".join(str(sum(getattr(t, k) for t in twins))
+                           for k in ("failed_picks", "unreachable", "wall_hits"))
         rows.append([METHOD_LABELS.get(method, method), str(placed),
                      f"{realised / placed:.1%}" if placed else "n/a", drift,
+                     f"{np.percentile(tilts, 95):.1f}" if tilts.size else "n/a",
                      str(sum(t.lost for t in twins)), str(sum(t.set_aside for t in twins)),
+                     robot,
                      f"{np.nanmean([t.time_per_decision for t in twins]):.2f}", split])
     return rows
 

@@ -106,6 +106,29 @@ def test_physics_cases_record_the_twin(process_run: Path) -> None:
     config = json.loads((process_run / "config.json").read_text())
     assert config["twin"] == {"mode": "physics", "scan": "exact", "rehearse": True,
                               "density_range": [100.0, 1000.0]}
+    twin = full
+    assert math.isfinite(twin["tilt_p95"]) and twin["tilt_p95"] >= 0
+    assert twin["failed_picks"] == twin["unreachable"] == twin["wall_hits"] == 0  # no arm
+
+
+def test_robot_mode_cases_place_with_the_arm(boxes: Path, tmp_path: Path) -> None:
+    """Robot mode through the benchmark: the Panda picks and places every object; its motion
+    is timed, its pick, reach and wall-contact failures are counted and reported."""
+    argv = _argv(boxes, tmp_path, mode="robot")
+    argv[argv.index("--cases") + 1] = "1"
+    argv[argv.index("--methods") + 1] = "dblf"
+    argv[argv.index("--workers") + 1] = "1"
+    code, output = _run(argv)
+    assert code == 0, output
+    record = json.loads((tmp_path / "cases/fixed/dblf/0000.json").read_text())
+    twin = record["twin"]
+    assert record["mode"] == "robot" and record["count"] >= 3
+    assert twin["placements"] == record["count"] + twin["lost"]
+    assert twin["realised"] >= record["count"] - 1
+    assert twin["time_other"] > twin["time_settle"]  # the arm's motion: most of a robot step
+    assert twin["failed_picks"] + twin["unreachable"] <= 1
+    report = (tmp_path / "RESULTS.md").read_text()
+    assert "Picks failed / unreachable / wall hits" in report
 
 
 def test_physics_plots_show_the_records(process_run: Path) -> None:
