@@ -69,6 +69,23 @@ TWIN_HEADER = ("Method", "Placements", "Realised (1 cm, 5 deg)", "Drift p50 / p9
                "s/decision", "plan / scan / settle / rehearse [s/case]")
 
 
+def volume_table(records: Sequence[CaseRecord], order: str) -> list[str]:
+    """The markdown lines of one order setting's results table (the paper's columns)."""
+    return _markdown_table(TABLE_HEADER, (_cells(r) for r in summarize(records, order)))
+
+
+def twin_table(records: Sequence[CaseRecord], order: str) -> list[str]:
+    """The markdown lines of one order setting's execution table (twin records; [] without)."""
+    rows = _twin_rows(records, order)
+    return _markdown_table(TWIN_HEADER, rows) if rows else []
+
+
+def timing_table(records: Sequence[CaseRecord]) -> list[str]:
+    """The markdown lines of SDF-Min's planning time table ([] without SDF-Min records)."""
+    rows = timing_rows(records)
+    return _markdown_table(TIMING_HEADER, (_timing_cells(r) for r in rows)) if rows else []
+
+
 def _twin_rows(records: Sequence[CaseRecord], order: str) -> list[list[str]]:
     """The twin's execution figures per method of one order setting (twin records only)."""
     by_method: dict[str, list[CaseRecord]] = {}
@@ -139,23 +156,17 @@ def render_markdown(records: Sequence[CaseRecord], config: dict | None = None,
     if not records:
         lines += ["No case records yet.", ""]
     for order in _orders(records):
-        lines += [f"## {ORDER_TITLES.get(order, order)}", ""]
-        lines += _markdown_table(TABLE_HEADER, (_cells(r) for r in summarize(records, order)))
-        lines.append("")
-        twin = _twin_rows(records, order)
+        lines += [f"## {ORDER_TITLES.get(order, order)}", "", *volume_table(records, order), ""]
+        twin = twin_table(records, order)
         if twin:
-            lines += ["Execution in the twin:", ""]
-            lines += _markdown_table(TWIN_HEADER, twin)
-            lines.append("")
+            lines += ["Execution in the twin:", "", *twin, ""]
     if plots:
         lines += ["## Plots", ""]
         lines += [f"![{path.stem}]({PLOTS_DIR}/{path.name})" for path in plots]
         lines.append("")
-    timing = timing_rows(records)
+    timing = timing_table(records)
     if timing:
-        lines += ["## SDF-Min planning time per decision", ""]
-        lines += _markdown_table(TIMING_HEADER, (_timing_cells(r) for r in timing))
-        lines.append("")
+        lines += ["## SDF-Min planning time per decision", "", *timing, ""]
     rate = protocol_rate(records)
     if rate:
         lines += ["## Rate", "", rate, ""]

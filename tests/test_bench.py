@@ -243,3 +243,27 @@ def test_volume_change_uses_the_cases_both_methods_ran() -> None:
     assert rows["sdf"].paired_cases == 2 and rows["sdf"].cases == 3
     assert rows["dblf"].volume_change == pytest.approx(0.0)
     assert rows["random"].volume_change is None
+
+
+def test_marked_blocks_are_filled_from_the_records(serial_run: Path) -> None:
+    """README/RESULTS tables come from the records: a marked block is replaced by the same
+    table as the run's own report, the hand-written text around it is kept, and blocks of
+    other benchmarks are left alone."""
+    from sdfpack.bench_records import load_records
+    from sdfpack.report_blocks import fill_blocks
+
+    records = load_records(serial_run)
+    text = ("Intro.\n<!-- bench geo fixed -->\nold table\n<!-- /bench -->\nMiddle.\n"
+            "<!-- bench geo rate -->\n<!-- /bench -->\n"
+            "<!-- bench other fixed -->\nkept\n<!-- /bench -->\nEnd.\n")
+    filled, count = fill_blocks(text, {"geo": records})
+    assert count == 2
+    assert filled.startswith("Intro.\n<!-- bench geo fixed -->\n| Method |")
+    assert "old table" not in filled and "Middle.\n" in filled and filled.endswith("End.\n")
+    assert "<!-- bench other fixed -->\nkept\n<!-- /bench -->" in filled
+    table = filled.split("<!-- bench geo fixed -->\n")[1].split("<!-- /bench -->")[0]
+    assert table.strip() in (serial_run / "RESULTS.md").read_text()
+    assert "core-hours" in filled.split("<!-- bench geo rate -->")[1]
+    assert fill_blocks(filled, {"geo": records}) == (filled, 2)  # idempotent
+    with pytest.raises(ValueError, match="block 'geo fixed-twin'"):
+        fill_blocks("<!-- bench geo fixed-twin -->\n<!-- /bench -->", {"geo": records})
