@@ -1,8 +1,9 @@
 """Regenerates the result tables of README.md and benchmarks/RESULTS.md from benchmark records.
 
-Each ``--bench NAME=DIR`` names a ``sdfpack bench`` output directory; every block marked
-``<!-- bench NAME TABLE -->`` ... ``<!-- /bench -->`` in the files is rebuilt from DIR's case
-records (:mod:`sdfpack.report_blocks`), and with ``--plots`` DIR's figures are copied to
+Each ``--bench NAME=DIR[,DIR...]`` names ``sdfpack bench`` output directories of the same
+sequences (their records together); every block marked ``<!-- bench NAME TABLE -->`` ...
+``<!-- /bench -->`` in the files is rebuilt from those records (:mod:`sdfpack.report_blocks`),
+and with ``--plots NAME`` the first directory's figures are copied to
 ``benchmarks/plots/NAME/`` for RESULTS.md to show. The text around the blocks (dates, commits,
 commands, discussion) is written by hand.
 
@@ -38,11 +39,13 @@ def main(argv: list[str] | None = None) -> int:
         sources = {}
         dirs = {}
         for item in args.bench:
-            name, sep, folder = item.partition("=")
-            if not sep or not name or not Path(folder, "cases").is_dir():
-                raise ValueError(f"--bench {item}: expected NAME=DIR of a benchmark directory")
-            dirs[name] = Path(folder)
-            sources[name] = load_records(Path(folder))
+            name, sep, folders = item.partition("=")
+            paths = [Path(f) for f in folders.split(",")]
+            if not sep or not name or not all((p / "cases").is_dir() for p in paths):
+                raise ValueError(f"--bench {item}: expected NAME=DIR[,DIR...] of benchmark "
+                                 "directories")
+            dirs[name] = paths[0]
+            sources[name] = [r for p in paths for r in load_records(p)]
         for path in FILES:
             text, filled = fill_blocks(path.read_text(), sources)
             atomic_write_bytes(path, text.encode())

@@ -2,15 +2,16 @@
 
 The README and ``benchmarks/RESULTS.md`` mark each generated table with a pair of comments::
 
-    <!-- bench NAME TABLE -->
+    <!-- bench NAME TABLE [METHODS] -->
     ...generated lines...
     <!-- /bench -->
 
 NAME names a benchmark directory (given on the command line of ``benchmarks.publish``), TABLE
 is an order setting (``fixed``, ``decreasing``, ``controllable``: the results table),
 ``ORDER-twin`` (the execution table of a twin mode), ``timing`` (SDF-Min's time per decision)
-or ``rate`` (the measured rate and the core-hours of the paper's protocol). Everything between
-the comments is replaced; the text around them is left as written.
+or ``rate`` (the measured rate and the core-hours of the paper's protocol); METHODS, a comma
+list, keeps only those methods' records (include ``dblf`` for the change against DBLF).
+Everything between the comments is replaced; the text around them is left as written.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from collections.abc import Mapping, Sequence
 from sdfpack.bench_records import CaseRecord
 from sdfpack.report import protocol_rate, timing_table, twin_table, volume_table
 
-BLOCK = re.compile(r"<!-- bench (?P<name>[\w.-]+) (?P<table>[\w-]+) -->\n(?P<body>.*?)"
-                   r"<!-- /bench -->", re.S)
+BLOCK = re.compile(r"<!-- bench (?P<name>[\w.-]+) (?P<table>[\w-]+)(?: (?P<methods>[\w,]+))? -->"
+                   r"\n(?P<body>.*?)<!-- /bench -->", re.S)
 
 
 def block_lines(records: Sequence[CaseRecord], table: str) -> list[str]:
@@ -60,14 +61,19 @@ def fill_blocks(text: str, sources: Mapping[str, Sequence[CaseRecord]]) -> tuple
 
     def fill(match: re.Match) -> str:
         nonlocal filled
-        name, table = match["name"], match["table"]
+        name, table, methods = match["name"], match["table"], match["methods"]
         if name not in sources:
             return match[0]
+        records = sources[name]
+        if methods:
+            keep = set(methods.split(","))
+            records = [r for r in records if r.method in keep]
+        head = f"{name} {table}" + (f" {methods}" if methods else "")
         try:
-            lines = block_lines(sources[name], table)
+            lines = block_lines(records, table)
         except ValueError as exc:
-            raise ValueError(f"block '{name} {table}': {exc}") from None
+            raise ValueError(f"block '{head}': {exc}") from None
         filled += 1
-        return f"<!-- bench {name} {table} -->\n" + "\n".join(lines) + "\n<!-- /bench -->"
+        return f"<!-- bench {head} -->\n" + "\n".join(lines) + "\n<!-- /bench -->"
 
     return BLOCK.sub(fill, text), filled

@@ -265,5 +265,7 @@ def test_marked_blocks_are_filled_from_the_records(serial_run: Path) -> None:
     assert table.strip() in (serial_run / "RESULTS.md").read_text()
     assert "core-hours" in filled.split("<!-- bench geo rate -->")[1]
     assert fill_blocks(filled, {"geo": records}) == (filled, 2)  # idempotent
+    only, _ = fill_blocks("<!-- bench geo fixed dblf -->\n<!-- /bench -->", {"geo": records})
+    assert "| DBLF | 2 |" in only and "SDF-Min" not in only
     with pytest.raises(ValueError, match="block 'geo fixed-twin'"):
         fill_blocks("<!-- bench geo fixed-twin -->\n<!-- /bench -->", {"geo": records})
