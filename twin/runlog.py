@@ -7,29 +7,39 @@ Layout (see DESIGN.md)::
     metrics.json      metrics of the episode so far
 
 Every file is written atomically (temporary file + rename), step by step, so a crashed run
-keeps each finished step. No pickle anywhere: arrays go to ``.npz`` and are read back with
-``allow_pickle=False``.
+keeps each finished step. No pickle anywhere: arrays go to ``.npz``. Every file is read back
+through its validating loader in :mod:`twin.runfiles`.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Collection, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from planner.fileio import atomic_write, atomic_write_bytes
+from planner.container import ContainerSpec
+from planner.fileio import atomic_write, atomic_write_bytes, unwritable
+from twin.runfiles import (
+    RUN_FORMAT,
+    RUN_FORMAT_VERSION,
+    RunDirError,
+    RunFileError,
+    Trajectory,
+    load_metrics,
+    load_run_json,
+    load_step,
+    load_trajectory_file,
+)
 
-RUN_FORMAT = "sdfpack-run"
-RUN_FORMAT_VERSION = 1
-
-
-class RunDirError(Exception):
-    """A run directory is missing, truncated, or of an unknown format."""
+__all__ = ["RUN_FORMAT", "RUN_FORMAT_VERSION", "RunData", "RunDirError", "RunFileError",
+           "RunWriter", "atomic_write_json", "atomic_write_npz", "check_run_target",
+           "read_run"]
 
 
 def _encode(payload: Any) -> bytes:
@@ -48,8 +58,22 @@ def atomic_write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
         handle, **{k: np.asarray(v) for k, v in arrays.items()}))
 
 
+def check_run_target(run_dir: str | os.PathLike) -> None:
+    """Checks, creating nothing, that ``run_dir`` can be (or is) a run directory.
+
+    Raises:
+        RunFileError: a file stands where the folder or one of its parents must be, or it
+            cannot be written.
+    """
+    problem = unwritable(run_dir, folder=True)
+    if problem is not None:
+        raise RunFileError(problem[0], f"{problem[1]}: cannot write the run directory "
+                                       f"'{run_dir}' there")
+
+
 class RunWriter:
-    """Writes a run directory step by step."""
+    """Writes a run directory step by step; a file it cannot write raises
+    :class:`RunFileError` naming it."""
 
     def __init__(self, run_dir: str | os.PathLike, meta: Mapping[str, Any]) -> None:
         """Starts a run: creates the folder and writes ``run.json`` with no steps yet.
@@ -59,9 +83,7 @@ class RunWriter:
             meta: JSON-ready config, versions, sequence and object records.
         """
         self.path = Path(run_dir)
-        self.path.mkdir(parents=True, exist_ok=True)
-        for stale in (self.path / "steps").glob("*.npz"):
-            stale.unlink()
+        check_run_target(self.path)
         self._run = {
             "format": RUN_FORMAT,
             "version": RUN_FORMAT_VERSION,
@@ -69,7 +91,11 @@ class RunWriter:
             "status": "running",
             "steps": [],
         }
-        atomic_write_json(self.path / "run.json", self._run)
+        with _writing(self.path):
+            self.path.mkdir(parents=True, exist_ok=True)
+            for stale in (self.path / "steps").glob("*.npz"):
+                stale.unlink()
+            atomic_write_json(self.path / "run.json", self._run)
 
     @classmethod
     def resume(cls, run_dir: str | os.PathLike) -> RunWriter:
@@ -86,8 +112,7 @@ class RunWriter:
         writer.path = data.path
         writer._run = data.run
         done = len(data.steps)
-        for index in range(done):
-            data.step_arrays(index)  # every listed step must be readable
+        data.check_steps()
         for stale in (writer.path / "steps").glob("*.npz"):
             if not stale.stem.isdigit() or int(stale.stem) >= done:
                 stale.unlink()
@@ -109,16 +134,30 @@ class RunWriter:
         steps = [*self._run["steps"], {"index": index, **record}]
         run_bytes = _encode({**self._run, "steps": steps})
         metrics_bytes = _encode(dict(metrics))
-        atomic_write_npz(self.path / "steps" / f"{index:04d}.npz", arrays)
-        atomic_write_bytes(self.path / "run.json", run_bytes)
-        atomic_write_bytes(self.path / "metrics.json", metrics_bytes)
+        with _writing(self.path):
+            atomic_write_npz(self.path / "steps" / f"{index:04d}.npz", arrays)
+            atomic_write_bytes(self.path / "run.json", run_bytes)
+            atomic_write_bytes(self.path / "metrics.json", metrics_bytes)
         self._run["steps"] = steps
 
     def finish(self, metrics: Mapping[str, Any]) -> None:
         """Marks the run finished and writes the final metrics."""
-        atomic_write_json(self.path / "metrics.json", dict(metrics))
-        self._run["status"] = "finished"
-        atomic_write_json(self.path / "run.json", self._run)
+        finished = {**self._run, "status": "finished"}
+        run_bytes, metrics_bytes = _encode(finished), _encode(dict(metrics))
+        with _writing(self.path):
+            atomic_write_bytes(self.path / "metrics.json", metrics_bytes)
+            atomic_write_bytes(self.path / "run.json", run_bytes)
+        self._run = finished
+
+
+@contextmanager
+def _writing(path: Path) -> Iterator[None]:
+    """Turns an OSError of a write into :class:`RunFileError` naming the file."""
+    try:
+        yield
+    except OSError as exc:
+        where = Path(exc.filename) if exc.filename else path
+        raise RunFileError(where, f"cannot write: {exc.strerror or exc}") from None
 
 
 @dataclass(frozen=True)
@@ -134,41 +173,54 @@ class RunData:
         """Per-step records."""
         return self.run["steps"]
 
-    def step_arrays(self, index: int) -> dict[str, np.ndarray]:
-        """Arrays of step ``index`` (never unpickled)."""
-        file = self.path / "steps" / f"{index:04d}.npz"
-        if not file.is_file():
-            raise RunDirError(f"run '{self.path}': step file {file.name} is missing")
-        try:
-            with np.load(file, allow_pickle=False) as data:
-                return {k: data[k] for k in data.files}
-        except (OSError, ValueError) as exc:
-            raise RunDirError(
-                f"run '{self.path}': step file {file.name} is unreadable: {exc}"
-            ) from None
+    @property
+    def container(self) -> ContainerSpec:
+        """The run's container (validated with ``run.json``)."""
+        return ContainerSpec(**self.run["container"])
+
+    def step_file(self, index: int) -> Path:
+        """Path of step ``index``'s file."""
+        return self.path / "steps" / f"{index:04d}.npz"
+
+    def step_arrays(self, index: int,
+                    keys: Collection[str] | None = None) -> dict[str, np.ndarray]:
+        """Arrays of step ``index`` (:func:`twin.runfiles.load_step`; only ``keys`` if given).
+
+        Raises:
+            RunFileError: the step file is missing, damaged or malformed.
+        """
+        return load_step(self.step_file(index), self.container, keys)
+
+    def check_steps(self) -> None:
+        """Loads every listed step file once (a run to continue must have them all whole).
+
+        Raises:
+            RunFileError: the first missing, damaged or malformed step file.
+        """
+        for index in range(len(self.steps)):
+            self.step_arrays(index)
+
+    def trajectory(self) -> Trajectory:
+        """``trajectory.npz`` (:func:`twin.runfiles.load_trajectory_file`).
+
+        Raises:
+            RunFileError: the file is missing, damaged or malformed.
+        """
+        return load_trajectory_file(self.path / "trajectory.npz")
 
 
 def read_run(run_dir: str | os.PathLike) -> RunData:
-    """Reads a run directory, checking its format.
+    """Reads a run directory's ``run.json`` and ``metrics.json`` (none yet: no metrics).
 
     Raises:
-        RunDirError: missing folder or run.json, unreadable JSON, unknown format or version.
+        RunFileError: no run directory, or a missing, damaged or malformed file.
     """
     path = Path(run_dir)
     run_file = path / "run.json"
     if not run_file.is_file():
-        raise RunDirError(f"'{path}' is not a run directory: run.json is missing")
-    try:
-        run = json.loads(run_file.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise RunDirError(f"run '{path}': run.json is unreadable: {exc}") from None
-    if not isinstance(run, dict) or run.get("format") != RUN_FORMAT:
-        raise RunDirError(f"run '{path}': run.json is not an sdfpack run")
-    if run.get("version") != RUN_FORMAT_VERSION:
-        raise RunDirError(
-            f"run '{path}' has format version {run.get('version')}; this sdfpack reads "
-            f"version {RUN_FORMAT_VERSION}"
-        )
+        raise RunFileError(run_file, f"no such file: '{path}' is not a run directory "
+                                     f"(run.json is missing)")
+    run = load_run_json(run_file)
     metrics_file = path / "metrics.json"
-    metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
+    metrics = load_metrics(metrics_file) if metrics_file.exists() else {}
     return RunData(path=path, run=run, metrics=metrics)
