@@ -36,6 +36,7 @@ from planner.sequences import generate_sequences
 from planner.threads import limit_threads
 from sdfpack.bench_tasks import case_seed
 from sdfpack.objects import load_object_set
+from twin.runlog import read_run
 
 
 def perched_steps(sequence, container: ContainerSpec, config: PackerConfig) -> tuple[int, list]:
@@ -82,8 +83,8 @@ def classify_runs(runs: list[Path], objects: str) -> None:
     loaded: dict[str, dict] = {}
     rows: list[dict] = []
     for run_dir in runs:
-        run = json.loads((run_dir / "run.json").read_text())
-        container = ContainerSpec(**run["container"])
+        data = read_run(run_dir)
+        run, container = data.run, data.container
         key = repr(run["container"])
         if key not in loaded:  # the twin plans with shapes rasterised from its hulls
             loaded[key] = load_object_set(objects, container,
@@ -93,7 +94,7 @@ def classify_runs(runs: list[Path], objects: str) -> None:
             execution, placement = step.get("execution") or {}, step.get("placement")
             if placement is None or "position_drift" not in execution:
                 continue
-            arrays = np.load(run_dir / "steps" / f"{index:04d}.npz")
+            arrays = data.step_arrays(index, keys=("heightmap_before",))
             name = placement["object_name"]
             yaws = tuple(run["objects"][name]["yaws"])
             shape = loaded[key][name].planner_shape(container, yaws, clearance=clearance)

@@ -23,6 +23,7 @@ from rich.progress import (
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
+from planner.fileio import atomic_path, check_writable
 from twin.captions import end_lines, title_lines
 from twin.encode import FrameSink
 from twin.inset import paste_inset, run_insets
@@ -160,34 +161,32 @@ def record_video(run: RunData, objects: Mapping[str, ObjectModel], output: str |
     rim = float(cell.T_world_container[2, 3]) + cell.container.height
     timeline = video_timeline(run, times, qpos, steps, options, rim)
     insets = run_insets(run, options.height // 4) if options.inset else []
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
     renderer = FrameRenderer(cell, model, options, body_rgb(run.run))
     cards = {TITLE: title_lines(run), END: end_lines(run)}
     keep_clear = {TITLE: None, END: renderer.container_box()}
     try:
-        sink = FrameSink(tmp, options.fps)
-        try:
-            shown, frame = None, None
-            for n in range(len(timeline)):
-                row, step, kind = (int(timeline.row[n]), int(timeline.step[n]),
-                                   int(timeline.card[n]))
-                if (row, step, kind) != shown:  # a held frame is rendered once
-                    frame = renderer.render(timeline.rows[row], "" if kind else captions[step])
-                    if insets and not kind:
-                        frame = paste_inset(frame, insets[min(step, len(insets) - 1)])
-                    if kind:
-                        frame = card(frame, cards[kind], keep_clear[kind])
-                    shown = (row, step, kind)
-                sink.put(frame)
-                if progress is not None:
-                    progress(n + 1, len(timeline))
-        finally:
-            sink.close()
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:
+            sink = FrameSink(tmp, options.fps)
+            try:
+                shown, frame = None, None
+                for n in range(len(timeline)):
+                    row, step, kind = (int(timeline.row[n]), int(timeline.step[n]),
+                                       int(timeline.card[n]))
+                    if (row, step, kind) != shown:  # a held frame is rendered once
+                        frame = renderer.render(timeline.rows[row],
+                                                "" if kind else captions[step])
+                        if insets and not kind:
+                            frame = paste_inset(frame, insets[min(step, len(insets) - 1)])
+                        if kind:
+                            frame = card(frame, cards[kind], keep_clear[kind])
+                        shown = (row, step, kind)
+                    sink.put(frame)
+                    if progress is not None:
+                        progress(n + 1, len(timeline))
+            finally:
+                sink.close()
     finally:
         renderer.close()
-        tmp.unlink(missing_ok=True)
     return len(timeline)
 
 
@@ -198,6 +197,7 @@ def record(run_dir: str | os.PathLike, output: str | os.PathLike, options: Video
         raise InvalidInputError(f"output '{output}' must end in {' or '.join(FORMATS)}")
     run = read_run(run_dir)
     load_trajectory(run)  # fail fast, before the object library is touched
+    check_writable(output)
     objects = run_objects(run, console)
     columns = (TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TimeRemainingColumn())
@@ -225,6 +225,9 @@ def record_images(run_dir: str | os.PathLike, options: VideoOptions, still: str 
             raise InvalidInputError(f"{name} '{path}' must end in .png")
     run = read_run(run_dir)
     load_trajectory(run)
+    for path in (still, sheet):
+        if path is not None:
+            check_writable(path)
     objects = run_objects(run, console)
     written = []
     if still is not None:

@@ -7,14 +7,21 @@ import argparse
 import numpy as np
 
 from planner.episode import EpisodeState
-from twin.runlog import RunDirError, RunWriter, atomic_write_npz, read_run
+from twin.runlog import RunDirError, RunFileError, RunWriter, atomic_write_npz, read_run
 
 
 def resumed_args(args: argparse.Namespace) -> argparse.Namespace:
-    """The options of the unfinished run in ``args.out``: the run's own settings win."""
-    run = read_run(args.out).run
+    """The options of the unfinished run in ``args.out``: the run's own settings win.
+
+    Raises:
+        RunDirError: no run, a finished one, or a missing or damaged file of it (before
+            anything is built).
+    """
+    data = read_run(args.out)
+    run = data.run
     if run.get("status") == "finished":
         raise RunDirError(f"run '{args.out}' already finished: nothing to resume")
+    data.check_steps()
     cfg = run.get("config", {})
     c = run.get("container", {})
     try:
@@ -71,12 +78,17 @@ def open_run(args: argparse.Namespace, meta: dict, executor):
 
 def write_trajectory(writer: RunWriter) -> None:
     """``trajectory.npz``: every step's trajectory chunk, in order (resumed runs too)."""
+    data = read_run(writer.path)
     times, frames = [], []
     for index in range(len(writer.steps)):  # only the two trajectory arrays of each file
-        with np.load(writer.path / "steps" / f"{index:04d}.npz", allow_pickle=False) as step:
-            if "trajectory_time" in step.files:
-                times.append(step["trajectory_time"])
-                frames.append(step["trajectory_qpos"])
+        step = data.step_arrays(index, keys=("trajectory_time", "trajectory_qpos"))
+        if "trajectory_time" in step:
+            times.append(step["trajectory_time"])
+            frames.append(step["trajectory_qpos"])
+            if frames[-1].shape[1] != frames[0].shape[1]:
+                raise RunFileError(data.step_file(index), f"trajectory_qpos has "
+                                   f"{frames[-1].shape[1]} columns, earlier steps "
+                                   f"{frames[0].shape[1]}")
     if times:
         atomic_write_npz(writer.path / "trajectory.npz",
                          {"time": np.concatenate(times), "qpos": np.concatenate(frames)})

@@ -105,7 +105,7 @@ def test_mp4_frames_size_motion_and_content(runs: Path) -> None:
     title, end = round(TITLE_SECONDS * 10), round(END_SECONDS * 10)
     change = np.abs(frames[title].astype(float) - frames[-end - 1].astype(float)).mean()
     assert change > 1.0  # the motion between the cards changes the picture
-    assert not list(runs.glob(".demo.tmp*")), "temporary file left behind"
+    assert not list(runs.glob(".demo.*")), "temporary file left behind"
 
 
 def test_gif_is_deterministic(runs: Path) -> None:

@@ -9,7 +9,6 @@ frame shows the nearest trajectory frame; each step gets a caption for the overl
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -20,7 +19,7 @@ from twin.bodies import add_object_body
 from twin.cell import CameraSpec, Cell, build_cell
 from twin.lowpoly import decimate_visual_meshes
 from twin.physics import PARKING_PITCH, PARKING_Z, ObjectModel
-from twin.runlog import RunData, RunDirError
+from twin.runlog import RunData, RunDirError, RunFileError
 from twin.scan_scene import scan_scene_cell
 from twin.world import apply_physics_options
 
@@ -36,19 +35,19 @@ def load_trajectory(run: RunData) -> tuple[np.ndarray, np.ndarray]:
     """The run's trajectory: times ``[T]`` [s] and qpos ``[T, nq]``.
 
     Raises:
-        RunDirError: a geometric run, no or an unreadable ``trajectory.npz``.
+        RunDirError: a geometric run, no ``trajectory.npz``, or one that is damaged or does
+            not hold the run's bodies (:class:`twin.runfiles.RunFileError` naming it).
     """
     file = run.path / "trajectory.npz"
-    if run.run.get("mode") == "geometric" or "bodies" not in run.run or not file.is_file():
+    if run.run.get("mode") == "geometric" or "bodies" not in run.run or not file.exists():
         raise RunDirError(f"run '{run.path}': {NO_TRAJECTORY}")
-    try:
-        with np.load(file, allow_pickle=False) as data:
-            times, qpos = np.asarray(data["time"], float), np.asarray(data["qpos"], float)
-    except (OSError, ValueError, KeyError) as exc:
-        raise RunDirError(f"run '{run.path}': trajectory.npz is unreadable: {exc}") from None
-    if times.ndim != 1 or qpos.ndim != 2 or len(times) != len(qpos) or len(times) == 0:
-        raise RunDirError(f"run '{run.path}': trajectory.npz has inconsistent shapes")
-    return times, qpos
+    trajectory = run.trajectory()
+    nq = trajectory.qpos.shape[1]
+    for body, record in run.run["bodies"].items():
+        if record["qposadr"] + 7 > nq:
+            raise RunFileError(file, f"qpos has {nq} columns, but body {body} of run.json "
+                                     f"has its free joint at {record['qposadr']}")
+    return trajectory.time, trajectory.qpos
 
 
 def build_replay_model(run: RunData, objects: Mapping[str, ObjectModel], nq: int,
@@ -130,10 +129,10 @@ def step_captions(run: RunData, times: np.ndarray) -> tuple[np.ndarray, list[str
         compact = volume / (height * floor_area) if height > 0 else 0.0
         caption.append(f"step {index}  {name}  {method}\npacked {volume * 1e6:,.0f} cm3  "
                        f"compactness {compact:.3f}")
-        arrays = _step_arrays(run.path / "steps" / f"{index:04d}.npz")
-        starts.append(float(arrays["trajectory_time"][0]) if "trajectory_time" in arrays
-                      else np.inf)
-        if "heightmap_after" in arrays:
+        arrays = run.step_arrays(index, keys=("trajectory_time", "heightmap_after"))
+        times_of_step = arrays.get("trajectory_time", np.zeros(0))
+        starts.append(float(times_of_step[0]) if times_of_step.size else np.inf)
+        if arrays["heightmap_after"].size:
             height = max(height, float(np.max(arrays["heightmap_after"])))
         if step.get("success") and name in objects:
             volume += float(objects[name].get("volume", 0.0))
@@ -143,12 +142,3 @@ def step_captions(run: RunData, times: np.ndarray) -> tuple[np.ndarray, list[str
     starts = np.minimum.accumulate(np.asarray(starts)[::-1])[::-1]
     steps = np.maximum(np.searchsorted(starts, times, side="right") - 1, 0)
     return steps, caption
-
-
-def _step_arrays(file: Path) -> dict[str, np.ndarray]:
-    """The non-empty trajectory times and heightmap of a step file ({} if it is missing)."""
-    if not file.is_file():
-        return {}
-    with np.load(file, allow_pickle=False) as data:
-        return {k: data[k] for k in ("trajectory_time", "heightmap_after")
-                if k in data.files and data[k].size}

@@ -39,23 +39,7 @@ from web.robot import RobotView, frame_robot_camera, has_trajectory
 from web.scene import COMPARE_GAP, RunScene, frame_camera
 from web.scoremap import ScoreMapWindow
 
-_CONTAINER_KEYS = ("width", "depth", "height", "cell_xy", "cell_z")
 LABEL_INTERVAL = 0.25  # [s] between two label layouts while a browser's camera moves
-
-
-def load_run(run_dir: str | Path) -> RunData:
-    """Reads a run directory and checks the fields the viewer needs.
-
-    Raises:
-        RunDirError: missing, truncated, old-format or incomplete run (one-line message).
-    """
-    run = read_run(run_dir)
-    container = run.run.get("container")
-    if not isinstance(container, dict) or any(k not in container for k in _CONTAINER_KEYS):
-        raise RunDirError(f"run '{run.path}': run.json has no valid 'container' record")
-    if not isinstance(run.run.get("steps"), list) or not isinstance(run.run.get("objects"), dict):
-        raise RunDirError(f"run '{run.path}': run.json lacks 'steps' or 'objects'")
-    return run
 
 
 class ReplayApp:
@@ -83,9 +67,9 @@ class ReplayApp:
         self._checked = 0  # steps whose step files were found whole
         self._pending = False  # run.json lists a step whose file is not whole yet
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
-        self.run = self._complete(load_run(self.run_dir))
+        self.run = self._complete(read_run(self.run_dir))
         self.compare_dir = Path(compare) if compare is not None else None
-        self.compare = load_run(self.compare_dir) if self.compare_dir is not None else None
+        self.compare = read_run(self.compare_dir) if self.compare_dir is not None else None
         self.compare_scene: RunScene | None = None
         self.play_interval, self.shadows = play_interval, shadows
         self.selected_step, self.selected_z, self.term = 0, 0, TOTAL
@@ -242,7 +226,7 @@ class ReplayApp:
         """
         with self._lock:
             try:
-                run = self._complete(load_run(self.run_dir))
+                run = self._complete(read_run(self.run_dir))
             except (RunDirError, OSError, ValueError) as exc:
                 if not quiet:
                     self.timeline.status.content = f"**refresh failed:** {exc}"
@@ -257,7 +241,7 @@ class ReplayApp:
             if self.robot is not None:
                 self.robot.sync(run)
             if self.compare_scene is not None and self.compare_dir is not None:
-                self.compare = load_run(self.compare_dir)
+                self.compare = read_run(self.compare_dir)
                 self.compare_scene.sync(self.compare)
             self.timeline.set_steps(len(run.steps))
             self._show_run_info()

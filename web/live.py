@@ -2,28 +2,27 @@
 
 The run writer (``twin.runlog.RunWriter``) writes a step's arrays, then the records that list
 it, each to a temporary file renamed into place; another writer (a copy, a network file
-system) may not. A step is shown only once its ``.npz`` is whole: a zip archive keeps its
-directory at the end, so a file still being written does not open. The first step that is not
-whole hides the ones listed after it too, until it is.
+system) may not. A step is shown only once its ``.npz`` reads back whole and valid
+(:func:`twin.runfiles.load_step`): a zip archive keeps its directory at the end, so a file
+still being written does not open. The first step that is not whole hides the ones listed
+after it too, until it is.
 """
 
 from __future__ import annotations
 
 import os
 import threading
-import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
-from twin.runlog import RunData
+from twin.runlog import RunData, RunDirError
 
 
 def step_file_whole(run: RunData, index: int) -> bool:
-    """Whether step ``index``'s file is all there (it opens as a zip archive)."""
+    """Whether step ``index``'s file is all there and valid (its loader accepts it)."""
     try:
-        with zipfile.ZipFile(run.path / "steps" / f"{index:04d}.npz") as archive:
-            archive.namelist()
-    except (OSError, zipfile.BadZipFile):
+        run.step_arrays(index)
+    except RunDirError:
         return False
     return True
 

@@ -23,6 +23,7 @@ from twin.runlog import RunData, RunDirError
 
 ARM_DOF = 7
 VISUAL_GROUP = 2
+TRAJECTORY_KEYS = ("trajectory_time", "trajectory_qpos")
 
 
 def has_trajectory(run: RunData) -> bool:
@@ -147,15 +148,16 @@ class RobotView:
         self._chunks = {k: v for k, v in self._chunks.items() if len(v[1])}
 
     def _load(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Times and arm qpos of step ``index``'s chunk; empty for no chunk or a step file
+        that does not load (the viewer's status line reports that one)."""
         if index not in self._chunks:
-            file = self.run.path / "steps" / f"{index:04d}.npz"
             t, q = np.zeros(0), np.zeros((0, ARM_DOF))
-            if index >= 0 and file.is_file():
-                with np.load(file, allow_pickle=False) as data:  # reads only these keys
-                    if "trajectory_qpos" in data.files:
-                        q = np.asarray(data["trajectory_qpos"])[:, :ARM_DOF]
-                        t = np.asarray(data["trajectory_time"]) if "trajectory_time" in \
-                            data.files else np.zeros(0)
+            try:
+                data = self.run.step_arrays(index, keys=TRAJECTORY_KEYS) if index >= 0 else {}
+            except RunDirError:
+                return t, q  # not cached: a run still being written may complete it
+            if "trajectory_qpos" in data and data["trajectory_qpos"].shape[1] >= ARM_DOF:
+                t, q = data["trajectory_time"], data["trajectory_qpos"][:, :ARM_DOF]
             self._chunks[index] = (t, q)
         return self._chunks[index]
 
