@@ -17,6 +17,7 @@ from objectlib.records import PIPELINE_VERSION
 from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, StepRecord, run_episode
 from planner.errors import InvalidInputError
+from planner.fileio import check_writable
 from planner.packer import Packer, PackerConfig
 from planner.sequences import generate_sequences, load_sequences
 from planner.shapes import ObjectShape
@@ -30,6 +31,7 @@ from sdfpack.twin_setup import (
     twin_executor,
     twin_shapes,
 )
+from twin.runlog import check_run_target
 
 
 def _sequence(args: argparse.Namespace, shapes: dict[str, ObjectShape]) -> list[ObjectShape]:
@@ -135,6 +137,9 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
         raise InvalidInputError(f"--video '{args.video}' must end in .mp4 or .gif")
     if args.max_objects is not None and args.max_objects < 1:
         raise InvalidInputError(f"--max-objects must be positive, got {args.max_objects}")
+    check_run_target(args.out)  # a file in the way fails before anything is built or written
+    if args.video:
+        check_writable(args.video)
     twin_clearance(args)  # a bad --clearance or camera fails before the cell is built
     camera = twin_camera(args)
     container = ContainerSpec.parse(args.container)
