@@ -99,10 +99,16 @@ def _manifest(folder: Path) -> tuple[list[SourceEntry], list[SkippedObject]]:
     manifest = folder / "manifest.json"
     try:
         records = json.loads(manifest.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InvalidInputError(f"manifest '{manifest}' is not valid JSON: {exc}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise InvalidInputError(f"{manifest}: not a valid JSON manifest: {exc}") from None
     if not isinstance(records, list):
-        raise InvalidInputError(f"manifest '{manifest}': top level must be a list of records")
+        raise InvalidInputError(f"{manifest}: top level must be a list of records, got "
+                                f"{_json_type(records)}")
+    if not any(isinstance(record, dict) for record in records):  # not one record to skip
+        shown = json.dumps(records)
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        raise InvalidInputError(f"{manifest}: holds no record (each must be a JSON object "
+                                f"with 'name' and 'file'), got {shown}")
     entries: dict[str, SourceEntry] = {}
     skipped: list[SkippedObject] = []
     for index, record in enumerate(records):
@@ -124,7 +130,7 @@ def _manifest(folder: Path) -> tuple[list[SourceEntry], list[SkippedObject]]:
 def _record(folder: Path, record: Any, index: int) -> SourceEntry:
     """One manifest record -> entry; raises InvalidInputError naming the bad field."""
     if not isinstance(record, dict):
-        raise InvalidInputError(f"record {index} is a {type(record).__name__}, not an object")
+        raise InvalidInputError(f"record {index} is {_json_type(record)}, not an object")
     for key in ("name", "file"):
         if not isinstance(record.get(key), str) or not record[key]:
             raise InvalidInputError(
@@ -140,6 +146,15 @@ def _record(folder: Path, record: Any, index: int) -> SourceEntry:
         mass=numbers["mass"], density=numbers["density"], upright=_upright(record.get("upright")),
         color_rgb=_color(record.get("color_rgb")), metadata=metadata,
     )
+
+
+def _json_type(value: Any) -> str:
+    """What a decoded JSON value is, in JSON's words ("a number", "a string", ...)."""
+    for kind, name in ((bool, "a boolean"), ((int, float), "a number"), (str, "a string"),
+                       (list, "an array"), (dict, "an object")):
+        if isinstance(value, kind):
+            return name
+    return "null"
 
 
 def _positive(record: dict, key: str) -> float | None:
