@@ -45,6 +45,15 @@ def _save(figure: Figure, path: Path) -> Path:
     return path
 
 
+def _label(axes, xlabel: str, ylabel: str, title: str) -> None:
+    """Axis labels, title, a light grid and the legend of a line or outline plot."""
+    axes.set_xlabel(xlabel)
+    axes.set_ylabel(ylabel)
+    axes.set_title(title)
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize="small")
+
+
 def _title(order: str, mode: str, cases: int) -> str:
     return f"{order} order, {mode} mode, {cases} cases"
 
@@ -78,11 +87,7 @@ def step_volume_curves(groups: dict[str, list[CaseRecord]], title: str) -> Figur
         padded = np.array([np.pad(s, (0, steps - len(s)), mode="edge") for s in series])
         axes.plot(np.arange(1, steps + 1), padded.mean(axis=0) * 1e6,
                   label=METHOD_LABELS.get(method, method))
-    axes.set_xlabel("decision")
-    axes.set_ylabel("volume in the container [cm$^3$]")
-    axes.set_title(title)
-    axes.grid(alpha=0.3)
-    axes.legend(fontsize="small")
+    _label(axes, "decision", "volume in the container [cm$^3$]", title)
     return figure
 
 
@@ -99,11 +104,8 @@ def drift_histogram(groups: dict[str, list[CaseRecord]], title: str) -> Figure:
                   weights=np.full(drifts.size, 1.0 / drifts.size),
                   label=METHOD_LABELS.get(method, method))
     axes.axvline(10.0, color="0.4", linestyle="--", linewidth=1)
-    axes.set_xlabel("drift of the placement [mm] (last bin: 30 mm and more)")
-    axes.set_ylabel("share of placements")
-    axes.set_title(title)
-    axes.grid(alpha=0.3)
-    axes.legend(fontsize="small")
+    _label(axes, "drift of the placement [mm] (last bin: 30 mm and more)",
+           "share of placements", title)
     return figure
 
 
