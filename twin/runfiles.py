@@ -239,10 +239,15 @@ def _check_step_shapes(arrays: dict[str, np.ndarray], container: ContainerSpec |
                       arrays.get("trajectory_qpos"), allow_empty=True)
     for key, array in arrays.items():
         match = _MAP_KEY.match(key)
-        cost = arrays.get(f"cost_{match.group(2)}") if match else None
+        if match is None:
+            continue
+        cost = arrays.get(f"cost_{match.group(2)}")
         if cost is not None and array.shape != cost.shape:
             raise NpzProblem(f"array '{key}' has shape {array.shape}, its cost map "
                              f"{cost.shape}")
+        if grid is not None and any(n > g for n, g in zip(array.shape, grid, strict=True)):
+            raise NpzProblem(f"array '{key}' has shape {array.shape}, larger than the "
+                             f"container grid {grid}")
 
 
 def _check_frames(time_key: str, time: np.ndarray, qpos_key: str, qpos: np.ndarray | None,
