@@ -4,6 +4,7 @@ Layout (see DESIGN.md)::
 
     run.json          config, versions, sequence, objects, per-step records, status
     steps/NNNN.npz    arrays of step NNNN: heightmap before/after, TSDF, cost maps
+    trajectory.npz    time [T] and qpos [T, nq] of every body (physics and robot runs)
     metrics.json      metrics of the episode so far
 
 Every file is written atomically (temporary file + rename), step by step, so a crashed run
