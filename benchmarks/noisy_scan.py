@@ -43,9 +43,10 @@ from rich.console import Console
 from rich.table import Table
 
 from planner.container import ContainerSpec
+from planner.depth import DepthFrame
 from planner.episode import StepRecord, run_episode
 from planner.packer import PackerConfig
-from planner.scan import DepthFrame, ScanResult, heightmap_from_frames
+from planner.scan import ScanResult, heightmap_from_frames
 from planner.sequences import generate_sequences
 from planner.shapes import ObjectShape
 from realcell.camera_info import CameraInfo

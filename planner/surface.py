@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from planner.container import ContainerSpec
-
-if TYPE_CHECKING:
-    from planner.scan import ImagePoints
+from planner.depth import ImagePoints
 
 SURFACE_MIN_ANGLE_DEG = 5.0
 """Two neighbouring pixels whose joining segment lies within this angle [deg] of the viewing

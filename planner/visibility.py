@@ -9,14 +9,11 @@ free if any camera saw past it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from planner.container import ContainerSpec
-
-if TYPE_CHECKING:
-    from planner.scan import DepthFrame
+from planner.depth import DepthFrame
 
 _COLUMN_SAMPLES = np.array([[0.5, 0.5], [0.1, 0.1], [0.1, 0.9], [0.9, 0.1], [0.9, 0.9]])
 """Where in a cell (fractions of the cell) its column is probed for free space."""

@@ -33,8 +33,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from planner.container import ContainerSpec
+from planner.depth import DepthFrame, backproject
 from planner.errors import InvalidInputError
-from planner.scan import DepthFrame, backproject
 from realcell.camera_info import CameraInfo
 from realcell.poses import gl_from_optical, invert
 
@@ -74,7 +74,7 @@ class CalibrationError(InvalidInputError):
 
 
 class FrameLike(Protocol):
-    """What :func:`refine_container_pose` reads of a frame (:class:`planner.scan.DepthFrame`)."""
+    """What :func:`refine_container_pose` reads of a frame (:class:`planner.depth.DepthFrame`)."""
 
     depth: np.ndarray
     intrinsics: np.ndarray
@@ -159,7 +159,7 @@ def refine_container_pose(frames: Sequence[FrameLike], container_size: Container
     the frames show.
 
     Args:
-        frames: depth frames of one camera at one pose (:class:`planner.scan.DepthFrame`
+        frames: depth frames of one camera at one pose (:class:`planner.depth.DepthFrame`
             or anything with ``depth`` [m], ``intrinsics`` [px, planner convention] and
             ``T_container_camera``); their points are fitted together.
         container_size: inner ``(W, D, H)`` [m] or a :class:`ContainerSpec`.

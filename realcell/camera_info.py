@@ -1,7 +1,7 @@
 """Depth-camera intrinsics in ROS ``sensor_msgs/CameraInfo`` terms, and undistortion.
 
 ROS puts pixel centres at integer image coordinates (pixel ``(u, v)`` covers
-``[u - 0.5, u + 0.5]``); :func:`planner.scan.backproject` puts them at ``u + 0.5``. The same
+``[u - 0.5, u + 0.5]``); :func:`planner.depth.backproject` puts them at ``u + 0.5``. The same
 camera therefore has ``cx + 0.5`` and ``cy + 0.5`` in the planner
 (:meth:`CameraInfo.planner_intrinsics`).
 """
@@ -147,7 +147,7 @@ class CameraInfo:
     def planner_intrinsics(self) -> np.ndarray:
         """The pinhole matrix in :mod:`planner.scan`'s pixel convention.
 
-        ROS puts pixel centres at integer coordinates, :func:`planner.scan.backproject` at
+        ROS puts pixel centres at integer coordinates, :func:`planner.depth.backproject` at
         ``u + 0.5``: the principal point moves by half a pixel.
 
         Returns:

@@ -40,7 +40,7 @@ from pydantic import (
     ValidationError,
 )
 
-from planner.scan import DepthFrame
+from planner.depth import DepthFrame
 from realcell.camera_info import CameraInfo, load_camera_info, parse_document
 from realcell.errors import JobError
 from realcell.frames import (
@@ -165,11 +165,11 @@ class Job:
     @property
     def T_container_camera(self) -> np.ndarray:
         """4x4 pose of the camera in the container frame, OpenGL convention (looks along -z,
-        y up), as :class:`planner.scan.DepthFrame` takes it."""
+        y up), as :class:`planner.depth.DepthFrame` takes it."""
         return gl_from_optical(self.T_container_optical)
 
     def depth_frames(self) -> list[DepthFrame]:
-        """The frames as :class:`planner.scan.DepthFrame` for
+        """The frames as :class:`planner.depth.DepthFrame` for
         :func:`planner.scan.heightmap_from_frames` (intrinsics in the planner's pixel
         convention, :meth:`CameraInfo.planner_intrinsics`)."""
         intrinsics = self.camera.planner_intrinsics()

@@ -19,7 +19,8 @@ import numpy as np
 
 from planner.container import ContainerSpec
 from planner.denoise import RobustHeights, clean_depth
-from planner.scan import DepthFrame, ScanResult, heightmap_from_frames
+from planner.depth import DepthFrame
+from planner.scan import ScanResult, heightmap_from_frames
 from realcell.calibrate import CalibrationError, refine_container_pose
 from realcell.camera_info import CameraInfo
 from realcell.errors import JobError

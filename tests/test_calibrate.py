@@ -22,8 +22,9 @@ import pytest
 from rich.console import Console
 
 from planner.container import ContainerSpec
+from planner.depth import DepthFrame
 from planner.errors import InvalidInputError
-from planner.scan import DepthFrame, heightmap_from_frames
+from planner.scan import heightmap_from_frames
 from realcell.calibrate import (
     FEATURES,
     CalibrationError,

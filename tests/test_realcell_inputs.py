@@ -24,8 +24,9 @@ from rosbags.typesys import Stores, get_typestore
 
 import realcell
 from planner.container import ContainerSpec
+from planner.depth import backproject
 from planner.errors import InvalidInputError
-from planner.scan import backproject, heightmap_from_frames
+from planner.scan import heightmap_from_frames
 from realcell import (
     CameraInfo,
     JobError,

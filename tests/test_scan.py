@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from planner.container import ContainerSpec
+from planner.depth import DepthFrame
 from planner.errors import InvalidInputError
 from planner.scan import (
-    DepthFrame,
     ScanResult,
     fuse_prediction,
     heightmap_from_depth,

@@ -11,7 +11,7 @@ from planner.catalog import builtin_shapes
 from planner.container import ContainerSpec
 from planner.episode import StepRecord, run_episode
 from planner.packer import PackerConfig
-from planner.scan import heightmap_from_depth
+from planner.scan import heightmap_from_depth, heightmap_from_frames
 from sdfpack.twin_setup import twin_executor, twin_shapes
 from twin.cell import CameraSpec
 from twin.truth import settled_heightmap
@@ -34,7 +34,7 @@ def test_scans_of_settled_objects_match_the_analytic_heightmap() -> None:
             return
         truth = settled_heightmap(executor)
         frame = executor.camera.frame(executor.data)
-        scan = frame.heightmap(container)
+        scan = heightmap_from_frames([frame], container)
         pixels = heightmap_from_depth(frame.depth, frame.intrinsics, frame.T_container_camera,
                                       container, interpolate=False)
         within.append((np.abs(scan.heightmap - truth) <= cz).mean())

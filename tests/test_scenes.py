@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from planner.container import ContainerSpec
+from planner.depth import DepthFrame
 from planner.errors import InvalidInputError
-from planner.scan import DepthFrame, ScanResult
+from planner.scan import ScanResult
 from twin.camera import ScanCamera
 from twin.cell import HOME_QPOS, CameraSpec, Cell, CellLayout, build_cell, rotation_about_z
 from twin.robot import SCAN_QPOS

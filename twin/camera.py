@@ -5,7 +5,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from planner.scan import DepthFrame, ScanResult, heightmap_from_frames
+from planner.depth import DepthFrame
+from planner.scan import ScanResult, heightmap_from_frames
 from twin.cell import Cell, cell_camera_names
 
 
