@@ -31,7 +31,8 @@ from twin.motion import CommandLog
 from twin.nudge import NudgeParams
 from twin.physics import ObjectModel
 from twin.rehearsal import RehearsalParams, candidate_pool, error
-from twin.robot import CUP_GEOM, SCAN_QPOS, TOOL_BODY, RobotExecutor, RobotParams
+from twin.robot import CUP_GEOM, SCAN_QPOS, TOOL_BODY, RobotExecutor
+from twin.robot_params import RobotParams
 from twin.scan_scene import add_scan_scene
 from twin.suction import Suction, SuctionError
 from twin.trajectory import PANDA_LIMITS, JointLimits, JointTrajectory, SuctionEvent, time_path

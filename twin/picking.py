@@ -10,7 +10,6 @@ knocked the object over on the way in or lost it on the way up.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -19,10 +18,8 @@ from twin.cell import Cell
 from twin.ik import ArmIK, UnreachableError, tool_target
 from twin.motion import ArmController
 from twin.physics import ObjectModel
+from twin.robot_params import RobotParams
 from twin.suction import Suction, SuctionError
-
-if TYPE_CHECKING:
-    from twin.robot import RobotParams
 
 
 class Picking:

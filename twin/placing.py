@@ -11,7 +11,6 @@ executor's business (``RobotExecutor._solve_place`` and ``_place``).
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,10 +18,8 @@ from planner.meshgen import rotation_z
 from planner.placement import Placement
 from twin.cell import Cell
 from twin.physics import ObjectModel
+from twin.robot_params import RobotParams
 from twin.transit import corridor_height, entry_points
-
-if TYPE_CHECKING:
-    from twin.robot import RobotParams
 
 
 class Placing:
