@@ -34,7 +34,7 @@ from planner.feasibility import StabilityParams, feasibility_map
 from planner.packer import PackerConfig
 from planner.sequences import generate_sequences
 from planner.threads import limit_threads
-from sdfpack.bench_tasks import case_seed
+from sdfpack.bench_args import case_seed
 from sdfpack.objects import load_object_set
 from twin.runlog import read_run
 

@@ -25,7 +25,7 @@ from rich.table import Table
 from planner.container import ContainerSpec
 from planner.sequences import generate_sequences
 from planner.threads import limit_threads
-from sdfpack.bench_tasks import case_seed
+from sdfpack.bench_args import case_seed
 from sdfpack.bench_twin import TwinOptions, TwinWorker, run_twin_case
 from sdfpack.objects import load_object_set
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from objectlib.records import DecompositionError
+from objectlib.errors import DecompositionError
 from planner.meshgen import TriangleMesh
 
 MCTS_NODES = 10

@@ -47,9 +47,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from objectlib.coacd import MCTS_ITERATIONS, MCTS_MAX_DEPTH, MCTS_NODES, run_coacd
+from objectlib.errors import DecompositionError
 from objectlib.hulls import convex_hull, merge_hulls, reduced_hull
 from objectlib.planes import split_pieces
-from objectlib.records import DecompositionError
 from objectlib.thinwall import press_thin_walls
 from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh

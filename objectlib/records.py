@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from planner.container import ContainerSpec
-from planner.errors import InvalidInputError, PlannerError
+from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh
 from planner.shapes import DEFAULT_YAWS, ObjectShape
 
@@ -22,10 +22,6 @@ SCALE_MODES: tuple[str, ...] = ("auto", "m", "cm", "mm")
 
 DEFAULT_DENSITY = 500.0
 """Density [kg/m^3] of an object whose source gives neither density nor mass."""
-
-
-class DecompositionError(PlannerError):
-    """The convex decomposition crashed, timed out or returned no usable convex part."""
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ times out) is retried once; ``OUT/retried.json`` lists first failures, ``OUT/err
 the cases that failed twice.
 
 The options are in :mod:`sdfpack.bench_args`, the output directory setup and resume checks in
-:mod:`sdfpack.bench_setup`, the tasks and their workers in :mod:`sdfpack.bench_tasks`; this
-module runs them in turn.
+:mod:`sdfpack.bench_setup`, the tasks and their workers in :mod:`sdfpack.bench_tasks`, their
+run in :mod:`sdfpack.bench_run`; this module takes the steps in turn.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from rich.console import Console
 from planner.errors import PlannerError
 from sdfpack.bench_args import settings_from_args
 from sdfpack.bench_records import write_atomic
+from sdfpack.bench_run import execute
 from sdfpack.bench_setup import pending_tasks, prepare_run
-from sdfpack.bench_tasks import execute
 from sdfpack.report import build_report
 
 

@@ -8,6 +8,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError, UnknownNameError
 from planner.heuristics import HEURISTICS
@@ -16,6 +18,9 @@ from planner.sequences import DEFAULT_LENGTH
 
 GENETIC = "genetic_dblf"
 """Method name of Genetic-DBL (an order search, so controllable order only)."""
+GENETIC_GENERATIONS = 10
+GENETIC_POPULATION = 10
+"""Genetic-DBL's search: generations and population size."""
 METHODS: tuple[str, ...] = (*HEURISTICS, GENETIC)
 DEFAULT_METHODS = "sdf,hm,mta,dblf,first_fit,random,genetic_dblf"
 MODES: tuple[str, ...] = ("geometric", "physics", "robot")
@@ -161,3 +166,8 @@ def settings_from_args(args: argparse.Namespace) -> BenchSettings:
         rehearse=getattr(args, "rehearse", True), backend=backend, ray_address=address,
         case_timeout=timeout,
     )
+
+
+def case_seed(seed: int, case: int) -> int:
+    """Seed of a case's random choices (Random heuristic, genetic search)."""
+    return int(np.random.SeedSequence([seed, case]).generate_state(1)[0])

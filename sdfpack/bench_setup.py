@@ -16,15 +16,15 @@ from rich.console import Console
 from planner.errors import InvalidInputError, UnknownNameError
 from planner.sequences import SequenceSet, generate_sequences, load_sequences, save_sequences
 from planner.shapes import ObjectShape
-from sdfpack.bench_args import DEFAULT_CASES, GENETIC, BenchSettings
-from sdfpack.bench_records import record_path, write_atomic
-from sdfpack.bench_tasks import (
+from sdfpack.bench_args import (
+    DEFAULT_CASES,
+    GENETIC,
     GENETIC_GENERATIONS,
     GENETIC_POPULATION,
-    Task,
-    WorkerContext,
-    plan_tasks,
+    BenchSettings,
 )
+from sdfpack.bench_records import record_path, write_atomic
+from sdfpack.bench_tasks import Task, WorkerContext, plan_tasks
 from sdfpack.bench_twin import TwinOptions
 from sdfpack.objects import load_object_set
 

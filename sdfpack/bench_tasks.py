@@ -6,19 +6,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-
-import numpy as np
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
 from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, run_episode
@@ -26,13 +14,16 @@ from planner.packer import PackerConfig
 from planner.sequences import SequenceSet
 from planner.shapes import ObjectShape
 from planner.threads import limit_threads
-from sdfpack.bench_args import GENETIC, BenchSettings
-from sdfpack.bench_records import CaseRecord, write_record
+from sdfpack.bench_args import (
+    GENETIC,
+    GENETIC_GENERATIONS,
+    GENETIC_POPULATION,
+    BenchSettings,
+    case_seed,
+)
+from sdfpack.bench_records import CaseRecord
 from sdfpack.bench_twin import TwinOptions
 from sdfpack.objects import load_object_set
-
-GENETIC_GENERATIONS = 10
-GENETIC_POPULATION = 10
 
 
 @dataclass(frozen=True)
@@ -64,11 +55,6 @@ def plan_tasks(settings: BenchSettings, cases: int) -> tuple[list[Task], list[st
             count = genetic_cases if method == GENETIC else cases
             tasks.extend(Task(method, order, case) for case in range(count))
     return tasks, notes
-
-
-def case_seed(seed: int, case: int) -> int:
-    """Seed of a case's random choices (Random heuristic, genetic search)."""
-    return int(np.random.SeedSequence([seed, case]).generate_state(1)[0])
 
 
 @dataclass(frozen=True)
@@ -189,72 +175,3 @@ class TaskError:
     task: Task
     error: str
     attempt: int = 1
-
-
-def _run_serial(ctx: WorkerContext, tasks: Sequence[Task],
-                done: Callable[[Task, CaseRecord | None, str | None], None]) -> None:
-    for task in tasks:
-        try:
-            record = run_case(ctx, task)
-        except Exception as exc:  # one broken case must not stop the benchmark
-            done(task, None, f"{type(exc).__name__}: {exc}")
-        else:
-            done(task, record, None)
-
-
-def execute(settings: BenchSettings, ctx: WorkerContext, tasks: Sequence[Task],
-            console: Console, retried: list[TaskError] | None = None) -> list[TaskError]:
-    """Runs ``tasks`` with a progress bar (cases done, rate, ETA), writing each record as it
-    finishes.
-
-    Geometric cases with one worker and no timeout run in this process; everything else in
-    isolated workers (:mod:`sdfpack.bench_backends`): a case that raises, kills its worker or
-    times out is retried once, and ``retried`` collects the first failures of such cases.
-
-    Returns:
-        The tasks that failed twice (or, in this process, once).
-    """
-    from sdfpack.bench_backends import make_backend, schedule
-
-    errors: list[TaskError] = []
-    retried = retried if retried is not None else []
-    columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TimeRemainingColumn())
-    started = time.perf_counter()
-    with Progress(*columns, console=console) as progress:
-        bar = progress.add_task("bench", total=len(tasks), rate="")
-        finished = [0]
-
-        def done(task: Task, record: CaseRecord | None, error: str | None) -> None:
-            if record is not None:
-                write_record(settings.out, record)
-            else:
-                errors.append(TaskError(task, error or "unknown error"))
-                progress.console.print(f"[red]failed[/] {task.method} {task.order} case "
-                                       f"{task.case}: {error}")
-            finished[0] += 1
-            rate = finished[0] / max(time.perf_counter() - started, 1e-9)
-            progress.update(bar, advance=1, description=f"{task.method} {task.order}",
-                            rate=f"{rate * 60:.1f} cases/min")
-
-        def retry(failure: TaskError) -> None:
-            retried.append(failure)
-            progress.console.print(f"[yellow]retrying[/] {failure.task.method} "
-                                   f"{failure.task.order} case {failure.task.case}: "
-                                   f"{failure.error}")
-
-        in_process = (settings.mode == "geometric" and settings.backend == "process"
-                      and settings.case_timeout is None
-                      and (settings.workers == 1 or len(tasks) <= 1))
-        if in_process:
-            _run_serial(ctx, tasks, done)
-        else:
-            init = WorkerInit(settings.objects, settings.container, ctx.sequences,
-                              settings.buffer, settings.seed, settings.mode, ctx.twin,
-                              os.environ.get(FAULT_ENV) or None)
-            backend = make_backend(settings, init, min(settings.workers, len(tasks)))
-            try:
-                schedule(backend, tasks, done, retry, settings.case_timeout)
-            finally:
-                backend.close()
-    return errors

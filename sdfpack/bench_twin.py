@@ -31,6 +31,7 @@ from planner.errors import InvalidInputError
 from planner.metrics import PackingMetrics, compute_metrics
 from planner.packer import PackerConfig
 from planner.shapes import ObjectShape
+from sdfpack.bench_args import GENETIC_GENERATIONS, GENETIC_POPULATION
 from sdfpack.bench_records import CaseRecord, TwinMetrics
 from sdfpack.objects import set_entries
 
@@ -230,7 +231,6 @@ def run_twin_case(worker: TwinWorker, method: str, order: str, buffer: int, case
     search_time = 0.0
     if method == "genetic_dblf":
         from planner.genetic import run_genetic_episode
-        from sdfpack.bench_tasks import GENETIC_GENERATIONS, GENETIC_POPULATION
 
         search_start = time.perf_counter()
         searched = run_genetic_episode(
