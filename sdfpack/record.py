@@ -31,7 +31,7 @@ from twin.overlay import card
 from twin.palette import body_rgb
 from twin.physics import ObjectModel
 from twin.render import FrameRenderer
-from twin.replay import build_replay_model, load_trajectory, step_captions
+from twin.replay import build_replay_model, load_trajectory, rest_captions, step_captions
 from twin.runlog import RunData, RunDirError, read_run
 from twin.stills import sheet_image, still_frame, write_png
 from twin.timeline import END, TITLE, video_timeline
@@ -158,6 +158,7 @@ def record_video(run: RunData, objects: Mapping[str, ObjectModel], output: str |
     times, qpos = load_trajectory(run)
     cell, model = build_replay_model(run, objects, qpos.shape[1], (options.width, options.height))
     steps, captions = step_captions(run, times)
+    rested = rest_captions(run)
     rim = float(cell.T_world_container[2, 3]) + cell.container.height
     timeline = video_timeline(run, times, qpos, steps, options, rim)
     insets = run_insets(run, options.height // 4) if options.inset else []
@@ -172,14 +173,15 @@ def record_video(run: RunData, objects: Mapping[str, ObjectModel], output: str |
                 for n in range(len(timeline)):
                     row, step, kind = (int(timeline.row[n]), int(timeline.step[n]),
                                        int(timeline.card[n]))
-                    if (row, step, kind) != shown:  # a held frame is rendered once
-                        frame = renderer.render(timeline.rows[row],
-                                                "" if kind else captions[step])
+                    rest = bool(timeline.rest[n])
+                    if (row, step, kind, rest) != shown:  # a held frame is rendered once
+                        text = "" if kind else (rested if rest else captions)[step]
+                        frame = renderer.render(timeline.rows[row], text)
                         if insets and not kind:
                             frame = paste_inset(frame, insets[min(step, len(insets) - 1)])
                         if kind:
                             frame = card(frame, cards[kind], keep_clear[kind])
-                        shown = (row, step, kind)
+                        shown = (row, step, kind, rest)
                     sink.put(frame)
                     if progress is not None:
                         progress(n + 1, len(timeline))

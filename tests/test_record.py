@@ -36,7 +36,13 @@ from twin.inset import colour_map, paste_inset, run_insets
 from twin.lowpoly import VISUAL_GROUP
 from twin.palette import BASE, body_rgb, step_rgb
 from twin.render import FrameRenderer, object_geoms
-from twin.replay import build_replay_model, frame_indices, load_trajectory, step_captions
+from twin.replay import (
+    build_replay_model,
+    frame_indices,
+    load_trajectory,
+    rest_captions,
+    step_captions,
+)
 from twin.runlog import RunDirError, read_run
 from twin.stills import sheet_steps
 from twin.timeline import END_SECONDS, TITLE_SECONDS, video_timeline
@@ -489,6 +495,28 @@ def test_demo_last_frame_shows_every_packed_object() -> None:
 def _rim(run_dir: Path) -> float:
     run = read_run(run_dir).run
     return float(np.asarray(run["T_world_container"])[2, 3]) + float(run["container"]["height"])
+
+
+def test_rest_frames_caption_the_volume_with_the_object(runs: Path) -> None:
+    """While a physics step's object comes down the caption counts the volume packed before
+    it; once it rests, the volume with it (the end card's figure after the last step)."""
+    run = read_run(runs / "physics")
+    times, qpos = load_trajectory(run)
+    steps, during = step_captions(run, times)
+    after = rest_captions(run)
+    timeline = video_timeline(run, times, qpos, steps, VideoOptions(fps=30), _rim(runs / "physics"))
+    objects = run.run["objects"]
+    volume = 0.0
+    for k, step in enumerate(run.steps):
+        mine = np.flatnonzero((timeline.step == k) & (timeline.card == 0))
+        resting = timeline.rest[mine]
+        assert not resting[0] and resting[-1]  # descends first, rests last
+        assert np.all(np.diff(resting.astype(int)) >= 0)  # one switch, to rest
+        assert f"packed {volume * 1e6:,.0f} cm3" in during[k]
+        if step["success"]:
+            volume += objects[step["placement"]["object_name"]]["volume"]
+        assert f"packed {volume * 1e6:,.0f} cm3" in after[k]
+    assert after[-1] == during[-1] and volume > 0
 
 
 def test_physics_video_shows_each_step_descend_settle_and_rest(runs: Path) -> None:

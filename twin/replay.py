@@ -16,6 +16,7 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from twin.bodies import add_object_body
+from twin.captions import packed_volumes
 from twin.cell import CameraSpec, Cell, build_cell
 from twin.lowpoly import decimate_visual_meshes
 from twin.physics import PARKING_PITCH, PARKING_Z, ObjectModel
@@ -117,28 +118,52 @@ def frame_indices(times: np.ndarray, fps: float, speed: float) -> np.ndarray:
     return (right - (wanted - times[right - 1] <= times[right] - wanted)).astype(int)
 
 
-def step_captions(run: RunData, times: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    """Step index of every trajectory frame and one overlay caption per step (+1 final)."""
-    starts, caption, volume, height = [], [], 0.0, 0.0
-    floor_area = float(run.run["container"]["width"]) * float(run.run["container"]["depth"])
-    method = run.run.get("config", {}).get("method", "?")
-    objects = run.run.get("objects", {})
-    for step in run.steps:
-        index = int(step.get("index", len(starts)))
-        name = (step.get("placement") or {}).get("object_name") or "-"
-        compact = volume / (height * floor_area) if height > 0 else 0.0
-        caption.append(f"step {index}  {name}  {method}\npacked {volume * 1e6:,.0f} cm3  "
-                       f"compactness {compact:.3f}")
-        arrays = run.step_arrays(index, keys=("trajectory_time", "heightmap_after"))
-        times_of_step = arrays.get("trajectory_time", np.zeros(0))
-        starts.append(float(times_of_step[0]) if times_of_step.size else np.inf)
+def _packing_after_steps(run: RunData) -> list[tuple[float, float]]:
+    """(packed volume [m^3], highest point [m]) after each step
+    (:func:`twin.captions.packed_volumes`; the peak of the step files' heightmaps)."""
+    height, after = 0.0, []
+    for k, (step, volume) in enumerate(zip(run.steps, packed_volumes(run), strict=True)):
+        arrays = run.step_arrays(int(step.get("index", k)), keys=("heightmap_after",))
         if arrays["heightmap_after"].size:
             height = max(height, float(np.max(arrays["heightmap_after"])))
-        if step.get("success") and name in objects:
-            volume += float(objects[name].get("volume", 0.0))
+        after.append((volume, height))
+    return after
+
+
+def _caption(run: RunData, step: dict | None, volume: float, height: float) -> str:
+    """A step's overlay caption (``step`` None: the final one)."""
+    floor_area = float(run.run["container"]["width"]) * float(run.run["container"]["depth"])
+    method = run.run.get("config", {}).get("method", "?")
     compact = volume / (height * floor_area) if height > 0 else 0.0
-    caption.append(f"done  {method}\npacked {volume * 1e6:,.0f} cm3  compactness {compact:.3f}")
+    packed = f"packed {volume * 1e6:,.0f} cm3  compactness {compact:.3f}"
+    if step is None:
+        return f"done  {method}\n{packed}"
+    name = (step.get("placement") or {}).get("object_name") or "-"
+    return f"step {int(step.get('index', 0))}  {name}  {method}\n{packed}"
+
+
+def step_captions(run: RunData, times: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Step index of every trajectory frame and one overlay caption per step (+1 final):
+    the packing as the step starts (:func:`rest_captions`: once it has come to rest)."""
+    after = _packing_after_steps(run)
+    before = [(0.0, 0.0), *after[:-1]]
+    caption = [_caption(run, step, *before[k]) for k, step in enumerate(run.steps)]
+    caption.append(_caption(run, None, *(after[-1] if after else (0.0, 0.0))))
+    starts = []
+    for k, step in enumerate(run.steps):
+        arrays = run.step_arrays(int(step.get("index", k)), keys=("trajectory_time",))
+        times_of_step = arrays.get("trajectory_time", np.zeros(0))
+        starts.append(float(times_of_step[0]) if times_of_step.size else np.inf)
     # a step without frames (nothing executed) starts where the next one does: it owns none
     starts = np.minimum.accumulate(np.asarray(starts)[::-1])[::-1]
     steps = np.maximum(np.searchsorted(starts, times, side="right") - 1, 0)
     return steps, caption
+
+
+def rest_captions(run: RunData) -> list[str]:
+    """One overlay caption per step (+1 final) for the frames after the step's object came
+    to rest: the packed volume includes it."""
+    after = _packing_after_steps(run)
+    caption = [_caption(run, step, *after[k]) for k, step in enumerate(run.steps)]
+    caption.append(_caption(run, None, *(after[-1] if after else (0.0, 0.0))))
+    return caption

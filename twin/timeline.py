@@ -41,12 +41,16 @@ class Timeline:
         step: step of each frame ``[F]``, whose caption it shows (``len(run.steps)``: the
             final caption; ``-1`` on the title card).
         card: ``[F]``: :data:`NO_CARD`, :data:`TITLE` or :data:`END`.
+        rest: ``bool[F]``: the step's object has come to rest (a physics step's settled
+            scene, a robot step's ``hold`` pause): the caption counts it as packed
+            (:func:`twin.replay.rest_captions`).
     """
 
     rows: np.ndarray
     row: np.ndarray
     step: np.ndarray
     card: np.ndarray
+    rest: np.ndarray
 
     def __len__(self) -> int:
         return len(self.row)
@@ -60,18 +64,22 @@ class _Builder:
         self.row: list[int] = []
         self.step: list[int] = []
         self.card: list[int] = []
+        self.rest: list[bool] = []
 
-    def add(self, qpos: np.ndarray, step: int, count: int = 1, card: int = NO_CARD) -> None:
+    def add(self, qpos: np.ndarray, step: int, count: int = 1, card: int = NO_CARD,
+            rest: bool = False) -> None:
         if not self.rows or not np.array_equal(self.rows[-1], qpos):
             self.rows.append(np.array(qpos, dtype=float, copy=True))
         self.row += [len(self.rows) - 1] * count
         self.step += [step] * count
         self.card += [card] * count
+        self.rest += [rest] * count
 
     def build(self) -> Timeline:
         return Timeline(rows=np.array(self.rows), row=np.array(self.row, dtype=int),
                         step=np.array(self.step, dtype=int),
-                        card=np.array(self.card, dtype=np.int8))
+                        card=np.array(self.card, dtype=np.int8),
+                        rest=np.array(self.rest, dtype=bool))
 
 
 def _frames(seconds: float, fps: float) -> int:
@@ -79,17 +87,17 @@ def _frames(seconds: float, fps: float) -> int:
 
 
 def robot_timeline(times: np.ndarray, qpos: np.ndarray, steps: np.ndarray,
-                   options: VideoOptions) -> list[tuple[int, int]]:
-    """(trajectory frame, step) of each frame of a robot run's motion, pausing
+                   options: VideoOptions) -> list[tuple[int, int, bool]]:
+    """(trajectory frame, step, pause) of each frame of a robot run's motion, pausing
     ``options.hold`` seconds (if given) after each step."""
     frames = []
     indices = frame_indices(times, options.fps, options.speed)
     pause = 0 if not options.hold else _frames(options.hold, options.fps)
     for n, index in enumerate(indices):
-        frames.append((int(index), int(steps[index])))
+        frames.append((int(index), int(steps[index]), False))
         ends = n == len(indices) - 1 or steps[indices[n + 1]] != steps[index]
         if pause and ends:
-            frames += [(int(index), int(steps[index]))] * pause
+            frames += [(int(index), int(steps[index]), True)] * pause
     return frames
 
 
@@ -134,7 +142,7 @@ def physics_timeline(run: RunData, times: np.ndarray, qpos: np.ndarray, steps: n
             out.add(qpos[index], k)
         rest = slot - (descent if adr is not None else 0) / fps - len(settle) / fps
         shown = qpos[chunk[-1]]
-        out.add(shown, k, _frames(max(rest, 0.0), fps))
+        out.add(shown, k, _frames(max(rest, 0.0), fps), rest=True)
 
 
 def _title_pose(run: RunData, qpos: np.ndarray, steps: np.ndarray) -> np.ndarray:
@@ -167,8 +175,8 @@ def video_timeline(run: RunData, times: np.ndarray, qpos: np.ndarray, steps: np.
     if run.run.get("mode") == "physics":
         physics_timeline(run, times, qpos, steps, options, rim_z, out)
     else:
-        for index, step in robot_timeline(times, qpos, steps, options):
-            out.add(qpos[index], step)
+        for index, step, pause in robot_timeline(times, qpos, steps, options):
+            out.add(qpos[index], step, rest=pause)
     if options.cards:
         out.add(qpos[-1], final, _frames(END_SECONDS, options.fps), END)
     elif out.step:
