@@ -252,8 +252,9 @@ def test_browser_sliders_drive_the_server(app: ReplayApp, tmp_path: Path) -> Non
 
 
 def test_buffer_thumbnails_and_drift_curve(run_dir: Path) -> None:
+    from twin.palette import step_rgb
     from web.images import thumbnail_rgb
-    from web.panels import metric_curves
+    from web.panels import WAITING_RGB, buffer_slot_rgb, metric_curves
 
     run = read_run(run_dir)
     step = run.steps[0]
@@ -261,6 +262,15 @@ def test_buffer_thumbnails_and_drift_curve(run_dir: Path) -> None:
     thumb = thumbnail_rgb(name, run.run["objects"][name])
     assert thumb.shape == (64, 64, 3) and thumb.dtype == np.uint8
     assert (thumb < 250).any() and (thumb == 255).any()  # the object on a white ground
+    chosen = step["placement"]["buffer_index"]
+    colour = buffer_slot_rgb(step, chosen)
+    assert colour == step_rgb(step["index"])  # the colour scene and video give it
+    assert all(buffer_slot_rgb(step, i) == WAITING_RGB
+               for i in range(len(step["buffer"])) if i != chosen)
+    tinted = thumbnail_rgb(name, run.run["objects"][name], rgb=colour).reshape(-1, 3)
+    body = tinted[(tinted != 255).any(axis=1)].astype(float)
+    ratios = body / np.asarray(colour, dtype=float)  # one shade per pixel, all channels
+    assert np.allclose(ratios, ratios[:, :1], atol=0.02)
     curves = metric_curves(run)
     assert curves["drift"].shape == curves["volume"].shape  # zeros in geometric runs
     assert not curves["drift"].any()

@@ -68,8 +68,10 @@ def heatmap_rgb(maps: Sequence[np.ndarray], grid: tuple[int, int], chosen: Seque
     return np.concatenate(tiles[:-1], axis=1) if tiles else np.full((8, 8, 3), 255, np.uint8)
 
 
-def thumbnail_rgb(name: str, info: dict, size: int = 64) -> np.ndarray:
-    """Top view of an object: its top heightmap shaded in its colour, ``uint8[size, size, 3]``."""
+def thumbnail_rgb(name: str, info: dict, size: int = 64,
+                  rgb: tuple[int, int, int] | None = None) -> np.ndarray:
+    """Top view of an object: its top heightmap shaded in ``rgb`` (default: the object's
+    own colour), ``uint8[size, size, 3]``."""
     from planner.container import ContainerSpec
     from planner.meshgen import TriangleMesh
     from planner.rasterize import shape_from_mesh
@@ -90,8 +92,8 @@ def thumbnail_rgb(name: str, info: dict, size: int = 64) -> np.ndarray:
     w, d = min(shade.shape[0], 32), min(shade.shape[1], 32)
     x0, y0 = (32 - w) // 2, (32 - d) // 2
     tile[x0:x0 + w, y0:y0 + d] = shade[:w, :d]
-    rgb = np.asarray(object_rgb(info), dtype=float)
-    image = np.where(np.isnan(tile)[..., None], 255.0, tile[..., None] * rgb[None, None])
+    colour = np.asarray(object_rgb(info) if rgb is None else rgb, dtype=float)
+    image = np.where(np.isnan(tile)[..., None], 255.0, tile[..., None] * colour[None, None])
     image = np.rot90(image)  # x to the right, y up, as seen from above
     return np.kron(image, np.ones((size // 32, size // 32, 1))).astype(np.uint8)
 

@@ -14,6 +14,7 @@ import numpy as np
 import viser
 import viser.uplot
 
+from twin.palette import step_rgb
 from twin.runlog import RunData
 from web.images import heatmap_rgb, thumbnail_rgb, tsdf_slice_rgb
 
@@ -159,23 +160,35 @@ def _term_map(arrays: dict[str, np.ndarray], prefix: str, key: str) -> np.ndarra
     return np.where(np.isfinite(cost), values, np.inf)
 
 
+WAITING_RGB = (150, 150, 150)
+"""Thumbnail colour of a buffered object the step did not choose (it has no step yet)."""
+
+
+def buffer_slot_rgb(step: dict, slot: int) -> tuple[int, int, int]:
+    """Thumbnail colour of buffer slot ``slot`` at ``step``: the chosen object in the colour
+    this step gives it in the scene and the video (:func:`twin.palette.step_rgb`), the
+    others grey."""
+    chosen = (step.get("placement") or {}).get("buffer_index")
+    return step_rgb(int(step.get("index", 0))) if chosen == slot else WAITING_RGB
+
+
 class BufferPanel:
     """The buffered objects of the selected step with thumbnails, and the one chosen."""
 
     def __init__(self, gui: viser.GuiApi, objects: dict, slots: int) -> None:
         """Builds the buffer folder with one thumbnail per buffer slot."""
         self._objects = objects
-        self._thumbs: dict[str, np.ndarray] = {}
+        self._thumbs: dict[tuple[str, tuple[int, int, int]], np.ndarray] = {}
         blank = np.full((64, 64, 3), 255, dtype=np.uint8)
         with gui.add_folder("Buffer"):
             self.table = gui.add_markdown("")
             self.images = [gui.add_image(blank, label=f"slot {i}", format="png")
                            for i in range(max(1, slots))]
 
-    def _thumbnail(self, name: str) -> np.ndarray:
-        if name not in self._thumbs:
-            self._thumbs[name] = thumbnail_rgb(name, self._objects.get(name, {}))
-        return self._thumbs[name]
+    def _thumbnail(self, name: str, rgb: tuple[int, int, int]) -> np.ndarray:
+        if (name, rgb) not in self._thumbs:
+            self._thumbs[name, rgb] = thumbnail_rgb(name, self._objects.get(name, {}), rgb=rgb)
+        return self._thumbs[name, rgb]
 
     def update(self, step: dict) -> None:
         """Shows the buffer of ``step``."""
@@ -194,7 +207,7 @@ class BufferPanel:
         for i, image in enumerate(self.images):
             image.visible = i < len(buffer)
             if i < len(buffer):
-                image.image = self._thumbnail(buffer[i])
+                image.image = self._thumbnail(buffer[i], buffer_slot_rgb(step, i))
                 chosen = " (chosen)" if p.get("buffer_index") == i else ""
                 image.label = f"{i}: {buffer[i]}{chosen}"
 
