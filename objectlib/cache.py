@@ -3,7 +3,10 @@
 The key is the sha256 of the source mesh bytes, the object's own settings (manifest fields)
 and the import settings, which include :data:`objectlib.records.PIPELINE_VERSION`. Files
 are written atomically, ``meta.json`` last, so an entry without it is incomplete and ignored.
-Arrays are read with ``allow_pickle=False``. ``index.json`` lists the imported objects by name.
+Every file read back is checked (:mod:`objectlib.cachefiles`; arrays never unpickled): a
+damaged entry is a cache miss, rebuilt by the next import. ``index.json`` lists the imported
+objects by name; a damaged one is an error naming it, and ``sdfpack objects import``
+rebuilds it from the entries (:meth:`ObjectCache.rebuild_index`).
 """
 
 from __future__ import annotations
@@ -16,9 +19,13 @@ from typing import Any
 
 import numpy as np
 
+from objectlib.cachefiles import KEY, check_arrays, check_index, check_meta
 from objectlib.records import ProcessedObject
+from planner.errors import InputFileError, PlannerError
 from planner.fileio import atomic_write, atomic_write_bytes
+from planner.inputfiles import read_json, shown
 from planner.meshgen import TriangleMesh
+from planner.npzfile import NpzProblem, read_npz
 from planner.shapes import ObjectShape, OrientedShape
 
 
@@ -53,23 +60,49 @@ class ObjectCache:
     def _dir(self, key: str) -> Path:
         return self.root / key[:2] / key
 
-    def load(self, key: str) -> ProcessedObject | None:
-        """The cached object, or ``None`` if missing or unreadable."""
+    def read_entry(self, key: str) -> ProcessedObject:
+        """The cached object, every file of it checked (:mod:`objectlib.cachefiles`).
+
+        Raises:
+            InputFileError: a missing, damaged or malformed ``meta.json`` or ``arrays.npz``
+                (``PATH: problem``), or ``key`` is not a cache key.
+        """
+        if KEY.match(key) is None:
+            raise InputFileError(self.root, f"{shown(key)} is not a cache key (64 hex digits)")
         folder = self._dir(key)
+        meta_path, arrays_path = folder / "meta.json", folder / "arrays.npz"
+        meta = read_json(meta_path)
+        check_meta(meta_path, meta)
         try:
-            meta = json.loads((folder / "meta.json").read_text())
-            with np.load(folder / "arrays.npz", allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
+            arrays = read_npz(arrays_path).arrays
+        except NpzProblem as exc:
+            raise InputFileError(arrays_path, str(exc)) from None
+        check_arrays(arrays_path, meta, arrays)
+        try:
             return _from_record(meta, arrays)
-        except (OSError, ValueError, KeyError, TypeError, IndexError):
+        except (PlannerError, ValueError, TypeError, KeyError, IndexError) as exc:
+            raise InputFileError(folder, f"does not make an object: {exc}") from None
+
+    def load(self, key: str) -> ProcessedObject | None:
+        """The cached object, or ``None`` if missing, damaged or malformed (a miss: the
+        import processes the object again and rewrites the entry)."""
+        try:
+            return self.read_entry(key)
+        except InputFileError:
             return None
 
     def load_meta(self, key: str) -> dict | None:
-        """Only the JSON part of an entry (cheap; for listings)."""
-        try:
-            return json.loads((self._dir(key) / "meta.json").read_text())
-        except (OSError, ValueError):
+        """Only the JSON part of an entry, checked (cheap; for listings); None if missing,
+        damaged or malformed."""
+        if KEY.match(key) is None:
             return None
+        path = self._dir(key) / "meta.json"
+        try:
+            meta = read_json(path)
+            check_meta(path, meta)
+        except InputFileError:
+            return None
+        return meta
 
     def store(self, key: str, obj: ProcessedObject) -> None:
         """Writes an entry atomically (arrays first, then ``meta.json``)."""
@@ -84,12 +117,29 @@ class ObjectCache:
         atomic_write_bytes(self.root / "index.json", json.dumps(entries, indent=1).encode())
 
     def read_index(self) -> dict[str, str]:
-        """Name -> key of every imported object (empty if none)."""
-        try:
-            data = json.loads((self.root / "index.json").read_text())
-        except (OSError, ValueError):
+        """Name -> key of every imported object (empty if there is no ``index.json``).
+
+        Raises:
+            InputFileError: a damaged or malformed ``index.json`` (see :meth:`rebuild_index`).
+        """
+        path = self.root / "index.json"
+        if not path.exists():
             return {}
-        return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
+        return check_index(path, read_json(path))
+
+    def rebuild_index(self) -> dict[str, str]:
+        """Name -> key of every readable entry's ``meta.json`` (the newest entry of a name),
+        for an ``index.json`` that was damaged."""
+        found: dict[str, tuple[float, str]] = {}
+        for meta_path in self.root.glob("*/*/meta.json"):
+            key = meta_path.parent.name
+            meta = self.load_meta(key) if meta_path.parent.parent.name == key[:2] else None
+            if meta is None:
+                continue
+            stamp = meta_path.stat().st_mtime
+            if meta["name"] not in found or stamp > found[meta["name"]][0]:
+                found[meta["name"]] = (stamp, key)
+        return {name: key for name, (_, key) in sorted(found.items())}
 
 
 def _to_record(obj: ProcessedObject) -> tuple[dict, dict[str, np.ndarray]]:

@@ -3,7 +3,9 @@
 * ``manifest.json``: a list of records with ``name`` and ``file`` and optionally ``scale``,
   ``mass`` [kg], ``density`` [kg/m^3], ``upright`` (``"as_is"``, a 3x3 or 4x4 rotation or a
   ``[w, x, y, z]`` quaternion, file -> upright) and ``color_rgb``; other fields are kept as
-  metadata. A record with a wrong field type or a missing file is skipped with the reason.
+  metadata. A record with a wrong field type or a missing file is skipped with the reason;
+  a manifest that is not JSON (or holds NaN or infinity), not a list or holds no record at
+  all is an :class:`planner.errors.InputFileError` naming it.
 * YCB: ``NNN_name/google_16k/textured.obj`` or ``NNN_name/textured.obj``.
 * Google Scanned Objects: ``name/model.obj`` or ``name/meshes/model.obj``, with convex parts
   in ``name/collision/`` (or ``name/meshes/collision/``) used as collision hulls.
@@ -14,7 +16,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from objectlib.records import SkippedObject, SourceEntry
-from planner.errors import InvalidInputError
+from planner.errors import InputFileError, InvalidInputError
+from planner.inputfiles import file_problem, json_type, read_json, shown
 
 MESH_SUFFIXES: tuple[str, ...] = (".obj", ".stl", ".ply", ".glb", ".gltf")
 """Mesh file types read from a folder."""
@@ -30,6 +32,9 @@ MESH_SUFFIXES: tuple[str, ...] = (".obj", ".stl", ".ply", ".glb", ".gltf")
 _NESTED = ("google_16k/textured.obj", "textured.obj", "google_16k/nontextured.ply",
            "google_16k/nontextured.stl", "model.obj", "meshes/model.obj")
 """Mesh paths inside an object sub-folder, in order of preference."""
+
+MAX_MANIFEST_BYTES = 64 * 2**20
+"""Largest ``manifest.json`` read [bytes]."""
 
 _KNOWN = ("name", "file", "scale", "mass", "density", "upright", "color_rgb")
 
@@ -46,7 +51,9 @@ def discover(folder: Path) -> tuple[list[SourceEntry], list[SkippedObject]]:
     """
     folder = Path(folder)
     if not folder.is_dir():
-        raise InvalidInputError(f"object folder '{folder}' does not exist (or is not a folder)")
+        problem = file_problem(folder)
+        raise InputFileError(folder, "is not a folder (an object folder holds meshes)"
+                             if problem is None else problem)
     if (folder / "manifest.json").is_file():
         return _manifest(folder)
     entries: dict[str, SourceEntry] = {}
@@ -97,18 +104,13 @@ def _nested(folder: Path) -> SourceEntry | None:
 
 def _manifest(folder: Path) -> tuple[list[SourceEntry], list[SkippedObject]]:
     manifest = folder / "manifest.json"
-    try:
-        records = json.loads(manifest.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise InvalidInputError(f"{manifest}: not a valid JSON manifest: {exc}") from None
+    records = read_json(manifest, MAX_MANIFEST_BYTES)
     if not isinstance(records, list):
-        raise InvalidInputError(f"{manifest}: top level must be a list of records, got "
-                                f"{_json_type(records)}")
+        raise InputFileError(manifest, f"top level must be a list of records, got "
+                                       f"{json_type(records)}")
     if not any(isinstance(record, dict) for record in records):  # not one record to skip
-        shown = json.dumps(records)
-        shown = shown if len(shown) <= 60 else shown[:57] + "..."
-        raise InvalidInputError(f"{manifest}: holds no record (each must be a JSON object "
-                                f"with 'name' and 'file'), got {shown}")
+        raise InputFileError(manifest, f"holds no record (each must be a JSON object with "
+                                       f"'name' and 'file'), got {shown(records)}")
     entries: dict[str, SourceEntry] = {}
     skipped: list[SkippedObject] = []
     for index, record in enumerate(records):
@@ -130,15 +132,16 @@ def _manifest(folder: Path) -> tuple[list[SourceEntry], list[SkippedObject]]:
 def _record(folder: Path, record: Any, index: int) -> SourceEntry:
     """One manifest record -> entry; raises InvalidInputError naming the bad field."""
     if not isinstance(record, dict):
-        raise InvalidInputError(f"record {index} is {_json_type(record)}, not an object")
+        raise InvalidInputError(f"record {index} is {json_type(record)}, not an object")
     for key in ("name", "file"):
         if not isinstance(record.get(key), str) or not record[key]:
             raise InvalidInputError(
                 f"record {index} needs a non-empty string field '{key}', got {record.get(key)!r}"
             )
     path = folder / record["file"]
-    if not path.is_file():
-        raise InvalidInputError(f"mesh file '{path}' does not exist")
+    problem = file_problem(path)
+    if problem is not None:
+        raise InvalidInputError(f"mesh file '{path}': {problem}")
     numbers = {k: _positive(record, k) for k in ("scale", "mass", "density")}
     metadata = {k: v for k, v in record.items() if k not in _KNOWN}
     return SourceEntry(
@@ -146,15 +149,6 @@ def _record(folder: Path, record: Any, index: int) -> SourceEntry:
         mass=numbers["mass"], density=numbers["density"], upright=_upright(record.get("upright")),
         color_rgb=_color(record.get("color_rgb")), metadata=metadata,
     )
-
-
-def _json_type(value: Any) -> str:
-    """What a decoded JSON value is, in JSON's words ("a number", "a string", ...)."""
-    for kind, name in ((bool, "a boolean"), ((int, float), "a number"), (str, "a string"),
-                       (list, "an array"), (dict, "an object")):
-        if isinstance(value, kind):
-            return name
-    return "null"
 
 
 def _positive(record: dict, key: str) -> float | None:

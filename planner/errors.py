@@ -34,3 +34,19 @@ class UnknownNameError(PlannerError, KeyError):
 
     def __str__(self) -> str:  # KeyError would otherwise quote the message
         return str(self.args[0])
+
+
+class InputFileError(InvalidInputError):
+    """A file a user hands in (or one a command reads back) is missing, damaged or
+    malformed: the one error of every input file loader outside the run directory and the
+    real-cell inputs. The message is one line that starts with the file's path.
+
+    Attributes:
+        path: the file (or folder) at fault.
+        problem: what is wrong with it, without the ``PATH: `` prefix.
+    """
+
+    def __init__(self, path: object, problem: str) -> None:
+        self.path = path
+        self.problem = " ".join(str(problem).split())
+        super().__init__(f"{path}: {self.problem}")

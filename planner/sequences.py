@@ -2,7 +2,8 @@
 
 A sequence file is JSON, ``{"seed": int, "objects": [name, ...], "sequences": [[name, ...]]}``
 (names refer to the object set in use), or a ``.npy`` integer array ``[cases, length]`` of
-indices into the sorted object names, loaded without pickle.
+indices into the sorted object names, loaded without pickle; :func:`load_sequences` validates
+either and names the file in every error (:class:`planner.errors.InputFileError`).
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.errors import InvalidInputError, UnknownNameError
+from planner.errors import InputFileError, InvalidInputError, UnknownNameError
 from planner.fileio import atomic_write, atomic_write_bytes
+from planner.inputfiles import json_type, read_json, shown
+from planner.npzfile import NpzProblem, read_npy
 from planner.shapes import ObjectShape
 
 DEFAULT_LENGTH = 80
@@ -95,69 +98,76 @@ def save_sequences(sequence_set: SequenceSet, path: str | os.PathLike) -> None:
         atomic_write_bytes(path, json.dumps(sequence_set.to_dict(), indent=1).encode())
 
 
+MAX_SEQUENCE_BYTES = 64 * 2**20
+"""Largest sequence file read [bytes] (1000 sequences of 80 names are about 2 MB)."""
+
+MAX_SEED = 2**64 - 1
+"""Largest seed of a sequence file (seeds feed :class:`numpy.random.SeedSequence`)."""
+
+
 def load_sequences(path: str | os.PathLike, objects: Sequence[str] | None = None) -> SequenceSet:
-    """Reads a sequence file.
+    """Reads a sequence file: JSON, or a ``.npy`` integer array of indices (never unpickled).
 
     Args:
-        path: JSON sequence file, or ``.npy`` integer array of indices.
+        path: JSON sequence file, or ``.npy`` integer array ``[cases, length]`` of indices.
         objects: object names the ``.npy`` indices refer to (sorted); required for ``.npy``.
 
     Raises:
-        InvalidInputError: unreadable file, wrong structure or field types.
+        InputFileError: a missing, damaged or malformed file (``PATH: problem``): not JSON,
+            wrong field types, no sequence or an empty one, a name not listed in
+            ``objects``, a negative or huge seed; for ``.npy`` a damaged array, not 2-D
+            integers, an index out of range.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InvalidInputError(f"sequence file '{path}' does not exist")
     if path.suffix == ".npy":
         return _load_npy(path, objects)
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InvalidInputError(f"sequence file '{path}' is not valid JSON: {exc}") from None
+    data = read_json(path, MAX_SEQUENCE_BYTES)
     if not isinstance(data, dict):
-        raise InvalidInputError(f"sequence file '{path}': top level must be an object")
+        raise InputFileError(path, f"top level must be an object with 'sequences', got "
+                                   f"{json_type(data)}")
     seed = data.get("seed", 0)
     names = data.get("objects")
     seqs = data.get("sequences")
-    if not isinstance(seed, int) or isinstance(seed, bool):
-        raise InvalidInputError(f"sequence file '{path}': 'seed' must be an integer, got {seed!r}")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= MAX_SEED:
+        raise InputFileError(path, f"seed: must be an integer in [0, 2^64), got {shown(seed)}")
     if not isinstance(seqs, list) or not all(
         isinstance(s, list) and all(isinstance(n, str) for n in s) for s in seqs
     ):
-        raise InvalidInputError(
-            f"sequence file '{path}': 'sequences' must be a list of lists of names"
-        )
+        raise InputFileError(path, f"sequences: must be a list of lists of names, got "
+                                   f"{shown(seqs)}")
+    if not seqs:
+        raise InputFileError(path, "sequences: holds no sequence")
+    empty = next((i for i, s in enumerate(seqs) if not s), None)
+    if empty is not None:
+        raise InputFileError(path, f"sequences.{empty}: is empty (a sequence names one or "
+                                   "more objects)")
     if names is None:
         names = sorted({n for s in seqs for n in s})
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-        raise InvalidInputError(f"sequence file '{path}': 'objects' must be a list of names")
+        raise InputFileError(path, f"objects: must be a list of names, got {shown(names)}")
     unknown = sorted({n for s in seqs for n in s} - set(names))
     if unknown:
-        raise InvalidInputError(
-            f"sequence file '{path}': sequences name objects not listed in 'objects': "
-            f"{', '.join(unknown[:5])}"
-        )
+        raise InputFileError(path, f"sequences name objects not listed in 'objects': "
+                                   f"{', '.join(shown(n, 40) for n in unknown[:5])}")
     return SequenceSet(seed=seed, objects=tuple(names), sequences=tuple(tuple(s) for s in seqs))
 
 
 def _load_npy(path: Path, objects: Sequence[str] | None) -> SequenceSet:
     if objects is None:
-        raise InvalidInputError(f"sequence file '{path}' holds indices: an object set is needed")
+        raise InputFileError(path, "holds indices: an object set is needed")
     try:
-        ids = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise InvalidInputError(
-            f"sequence file '{path}' is not a readable .npy array: {exc}"
-        ) from None
-    if ids.ndim != 2 or not np.issubdtype(ids.dtype, np.integer):
-        raise InvalidInputError(
-            f"sequence file '{path}': expected a 2-D integer array, got {ids.dtype} {ids.shape}"
-        )
+        ids = read_npy(path)
+    except NpzProblem as exc:
+        raise InputFileError(path, str(exc)) from None
+    if ids.ndim != 2 or ids.dtype.kind not in "iu":
+        raise InputFileError(path, f"expected a 2-D integer array [cases, length], got "
+                                   f"{ids.dtype} {ids.shape}")
+    if ids.shape[0] == 0 or ids.shape[1] == 0:
+        raise InputFileError(path, f"holds no sequence (shape {ids.shape})")
     names = tuple(sorted(objects))
-    if ids.size and (ids.min() < 0 or ids.max() >= len(names)):
-        raise InvalidInputError(
-            f"sequence file '{path}': object index out of range 0..{len(names) - 1}"
-        )
+    if ids.min() < 0 or ids.max() >= len(names):
+        raise InputFileError(path, f"object index out of range 0..{len(names) - 1}: "
+                                   f"{int(ids.min())}..{int(ids.max())}")
     return SequenceSet(
         seed=0, objects=names, sequences=tuple(tuple(names[i] for i in row) for row in ids)
     )

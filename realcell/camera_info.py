@@ -259,13 +259,29 @@ def load_camera_info(path: str | Path, source: str | None = None) -> CameraInfo:
     """
     path = Path(path)
     source = source or path.name
+    return CameraInfo.from_mapping(parse_document(read_document(path, source), path.suffix,
+                                                  source), source)
+
+
+MAX_DOCUMENT_BYTES = 16 * 2**20
+"""Largest job or camera info file read [bytes]."""
+
+
+def read_document(path: Path, source: str) -> str:
+    """The text of a job or camera info file.
+
+    Raises:
+        JobError: missing, a folder, larger than :data:`MAX_DOCUMENT_BYTES`, not UTF-8.
+    """
     if not path.is_file():
         raise JobError(source, None, "file does not exist")
     try:
-        text = path.read_text(encoding="utf-8")
+        size = path.stat().st_size
+        if size > MAX_DOCUMENT_BYTES:
+            raise JobError(source, None, f"{size} bytes: larger than {MAX_DOCUMENT_BYTES}")
+        return path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
-        raise JobError(source, None, f"cannot be read: {err}") from None
-    return CameraInfo.from_mapping(parse_document(text, path.suffix, source), source)
+        raise JobError(source, None, f"cannot be read: {one_line(err)}") from None
 
 
 def parse_document(text: str, suffix: str, source: str) -> Any:
@@ -284,6 +300,9 @@ def parse_document(text: str, suffix: str, source: str) -> Any:
         except json.JSONDecodeError as err:
             raise JobError(source, None, f"line {err.lineno}, column {err.colno}: invalid JSON: "
                                          f"{err.msg}") from None
+        except (ValueError, RecursionError) as err:  # a huge integer, nesting too deep
+            raise JobError(source, None, f"invalid JSON: {type(err).__name__}: "
+                                         f"{one_line(err)[:200]}") from None
     if suffix in (".yaml", ".yml"):
         try:
             return yaml.load(text, Loader=_StrictLoader)  # a SafeLoader subclass
@@ -292,6 +311,8 @@ def parse_document(text: str, suffix: str, source: str) -> Any:
             where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
             problem = getattr(err, "problem", None) or str(err)
             raise JobError(source, None, f"{where}invalid YAML: {one_line(problem)}") from None
+        except RecursionError:
+            raise JobError(source, None, "invalid YAML: nested too deeply") from None
     raise JobError(source, None, f"unknown file type {suffix or '(none)'!r}; give .json, .yaml "
                                  "or .yml")
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from planner.npzfile import NpzProblem, read_npy
 from realcell.camera_info import DEFAULT_DEPTH_SCALE, CameraInfo
 from realcell.errors import JobError, one_line
 
@@ -153,13 +154,11 @@ def _npy_depth(path: Path, scale: float, source: str) -> np.ndarray:
         kind = "an .npz archive" if magic[:2] == b"PK" else "no .npy header"
         raise JobError(source, None, f"not a .npy file ({kind}); save one array with numpy.save")
     try:
-        array = np.load(path, allow_pickle=False)
-    except ValueError as err:
-        if "allow_pickle" in str(err):
+        array = read_npy(path)  # never unpickled; the header checked against the file's size
+    except NpzProblem as err:
+        if "object array" in str(err):
             raise JobError(source, None, "holds an object array (pickled data, never loaded "
                                          "here); save a float or uint16 array") from None
-        raise JobError(source, None, f"not a readable .npy file: {one_line(err)}") from None
-    except (OSError, EOFError) as err:
         raise JobError(source, None, f"not a readable .npy file: {one_line(err)}") from None
     return depth_from_array(array, scale, source)
 

@@ -41,7 +41,7 @@ from pydantic import (
 )
 
 from planner.depth import DepthFrame
-from realcell.camera_info import CameraInfo, load_camera_info, parse_document
+from realcell.camera_info import CameraInfo, load_camera_info, parse_document, read_document
 from realcell.errors import JobError
 from realcell.frames import (
     check_depth_frame,
@@ -209,13 +209,7 @@ def load_job(path: str | Path) -> Job:
     """
     path = Path(path)
     source = path.name
-    if not path.is_file():
-        raise JobError(source, None, "file does not exist")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise JobError(source, None, f"cannot be read: {err}") from None
-    data = parse_document(text, path.suffix, source)
+    data = parse_document(read_document(path, source), path.suffix, source)
     return job_from_mapping(data, path.resolve().parent, source)
 
 

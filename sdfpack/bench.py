@@ -26,6 +26,7 @@ from rich.console import Console
 
 from planner.errors import PlannerError
 from sdfpack.bench_args import settings_from_args
+from sdfpack.bench_files import load_config, load_retried
 from sdfpack.bench_records import write_atomic
 from sdfpack.bench_run import execute
 from sdfpack.bench_setup import pending_tasks, prepare_run
@@ -38,9 +39,10 @@ def _fail(message: object) -> int:
 
 
 def _write_retries(out, retried: list) -> None:
-    """Adds this run's first failures to ``retried.json`` (kept across resumed runs)."""
+    """Adds this run's first failures to ``retried.json`` (kept across resumed runs; checked
+    by :func:`sdfpack.bench_setup.prepare_run` before the run)."""
     path = out / "retried.json"
-    old = json.loads(path.read_text()) if path.is_file() else []
+    old = load_retried(out)
     new = [{**asdict(e.task), "error": e.error} for e in retried]
     write_atomic(path, json.dumps(old + new, indent=1))
 
@@ -60,8 +62,9 @@ def run_bench(args: argparse.Namespace, console: Console | None = None) -> int:
     console = console or Console()
     if args.report_only:
         if not (args.out / "cases").is_dir():
-            return _fail(f"no case records under '{args.out}' (expected {args.out / 'cases'})")
+            return _fail(f"{args.out}: no case records (expected {args.out / 'cases'})")
         try:
+            load_config(args.out)  # the report reads it too, unchecked
             path = build_report(args.out, console)
         except (ValueError, OSError) as exc:
             return _fail(exc)

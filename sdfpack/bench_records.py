@@ -14,8 +14,13 @@ from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from planner.errors import InputFileError
 from planner.fileio import atomic_write_bytes
+from planner.inputfiles import read_json, shown
 from planner.metrics import PackingMetrics
+from planner.packer import ORDERS
+from sdfpack.bench_args import METHODS, MODES
+from sdfpack.bench_files import MAX_BENCH_JSON_BYTES, check_fields
 
 RECORD_FORMAT = 1
 """Version of the case record layout (twin records add ``mode`` and ``twin``)."""
@@ -210,19 +215,46 @@ def write_record(out: Path, record: CaseRecord) -> Path:
     return path
 
 
+def load_record(path: Path) -> CaseRecord:
+    """One case record file, checked: field types, counts and numbers in range, order,
+    method and case those of its path, a known mode and format.
+
+    Raises:
+        InputFileError: a missing, damaged or malformed record (``PATH: problem``).
+    """
+    path = Path(path)
+    data = read_json(path, MAX_BENCH_JSON_BYTES, allow_nan=True)
+    check_fields(path, data, CaseRecord, skip=("metrics", "twin"))
+    check_fields(path, data, PackingMetrics)
+    if data.get("twin") is not None:
+        check_fields(path, data["twin"], TwinMetrics, "twin.", optional=tuple(_ADDED_LATER))
+    expected = {"order": path.parent.parent.name, "method": path.parent.name,
+                "case": int(path.stem) if path.stem.isdigit() else None}
+    for key, value in expected.items():
+        if data[key] != value:
+            raise InputFileError(path, f"{key}: {shown(data[key])}, but the record's path "
+                                       f"says {shown(value)}")
+    choices = {"order": ORDERS, "method": METHODS, "mode": MODES}
+    for key, allowed in choices.items():
+        if key in data and data[key] not in allowed:
+            raise InputFileError(path, f"{key}: {shown(data[key])} is not one of "
+                                       f"{', '.join(allowed)}")
+    if data.get("format", RECORD_FORMAT) != RECORD_FORMAT:
+        raise InputFileError(path, f"format: {shown(data['format'])}; this sdfpack reads "
+                                   f"case records of format {RECORD_FORMAT}")
+    if data["buffer"] < 1:
+        raise InputFileError(path, f"buffer: must be at least 1, got {data['buffer']}")
+    return CaseRecord.from_dict(data)
+
+
 def load_records(out: Path) -> list[CaseRecord]:
     """Reads every case record under ``out/cases``, sorted by order, method and case.
 
     Raises:
-        ValueError: a record file is not valid JSON or misses a field.
+        InputFileError: a record file is missing, damaged or malformed (:func:`load_record`);
+            it is an :class:`planner.errors.InvalidInputError`, so a ``ValueError`` too.
     """
-    records = []
-    for path in sorted((out / "cases").glob("*/*/*.json")):
-        try:
-            records.append(CaseRecord.from_dict(json.loads(path.read_text())))
-        except (json.JSONDecodeError, TypeError) as exc:
-            raise ValueError(f"case record '{path}' is unreadable: {exc}") from None
-    return records
+    return [load_record(path) for path in sorted((Path(out) / "cases").glob("*/*/*.json"))]
 
 
 def write_csv(out: Path, records: Iterable[CaseRecord]) -> Path:

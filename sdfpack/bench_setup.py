@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 from rich.console import Console
 
-from planner.errors import InvalidInputError, UnknownNameError
+from planner.errors import InputFileError, InvalidInputError, UnknownNameError
+from planner.fileio import check_writable
 from planner.sequences import SequenceSet, generate_sequences, load_sequences, save_sequences
 from planner.shapes import ObjectShape
 from sdfpack.bench_args import (
@@ -23,7 +24,8 @@ from sdfpack.bench_args import (
     GENETIC_POPULATION,
     BenchSettings,
 )
-from sdfpack.bench_records import record_path, write_atomic
+from sdfpack.bench_files import load_config, load_retried
+from sdfpack.bench_records import load_records, record_path, write_atomic
 from sdfpack.bench_tasks import Task, WorkerContext, plan_tasks
 from sdfpack.bench_twin import TwinOptions
 from sdfpack.objects import load_object_set
@@ -39,12 +41,13 @@ def _sequences(settings: BenchSettings, names: Sequence[str]) -> SequenceSet:
     loaded = load_sequences(settings.sequences, objects=sorted(names))
     cases = settings.cases or len(loaded.sequences)
     if cases > len(loaded.sequences):
-        raise InvalidInputError(f"--cases {cases}: sequence file '{settings.sequences}' holds "
-                                f"only {len(loaded.sequences)} sequences")
+        raise InputFileError(settings.sequences, f"holds only {len(loaded.sequences)} "
+                                                 f"sequences, --cases asks for {cases}")
     used = loaded.sequences[:cases]
     unknown = sorted({n for s in used for n in s} - set(names))
     if unknown:
-        raise UnknownNameError("object", unknown[0], names)
+        raise InputFileError(settings.sequences,
+                             str(UnknownNameError("object", unknown[0], names)))
     return SequenceSet(seed=loaded.seed, objects=loaded.objects, sequences=used)
 
 
@@ -125,9 +128,8 @@ def _difference(key: str, old: object, new: object) -> str:
 
 def _check_resume(out: Path, config: dict, sequences: SequenceSet) -> SequenceSet:
     """Refuses to mix records of another protocol; returns the sequences to store."""
-    old_path = out / "config.json"
-    if old_path.is_file():
-        old = json.loads(old_path.read_text())
+    old = load_config(out)
+    if old is not None:
         for key in PROTOCOL_KEYS:
             if old.get(key) != config[key]:
                 raise InvalidInputError(
@@ -158,6 +160,7 @@ def prepare_run(settings: BenchSettings,
     Raises:
         InvalidInputError: bad sequences, an unavailable method or another run's ``--out``.
     """
+    check_writable(settings.out, folder=True)  # a file in the way fails before any work
     loaded = load_object_set(settings.objects, settings.container)
     for warning in loaded.warnings:
         console.print(f"[yellow]warning[/] {warning}")
@@ -173,6 +176,8 @@ def prepare_run(settings: BenchSettings,
                      "best order with DBLF in fixed order.")
     config = _config(settings, loaded.shapes, sequences, notes, loaded.warnings)
     stored = _check_resume(settings.out, config, sequences)
+    load_records(settings.out)  # a damaged record or retry list fails before any case runs
+    load_retried(settings.out)
     if settings.mode != "geometric":
         _prepare_hulls(settings, stored, console)
     save_sequences(stored, settings.out / "sequences.json")

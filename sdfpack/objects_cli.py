@@ -16,7 +16,7 @@ from objectlib.decompose import METHODS, DecompositionParams
 from objectlib.pipeline import import_entries
 from objectlib.records import SCALE_MODES, ImportOptions, ProcessedObject
 from planner.container import ContainerSpec
-from planner.errors import InvalidInputError
+from planner.errors import InputFileError, InvalidInputError
 from planner.fileio import atomic_write_bytes
 
 
@@ -79,7 +79,13 @@ def _import(args: argparse.Namespace, cache: ObjectCache, console: Console) -> i
         summary = import_entries(entries, options, cache, args.workers,
                                  lambda name: bar.update(task, advance=1, description=name),
                                  skipped)
-    cache.write_index({**cache.read_index(), **summary.keys})
+    try:
+        index = cache.read_index()
+    except InputFileError as exc:  # derived data: rebuilt from the entries
+        index = cache.rebuild_index()
+        console.print(f"warning: {exc}; rebuilt it from the {len(index)} cache entries",
+                      markup=False)
+    cache.write_index({**index, **summary.keys})
     console.print(f"imported {len(summary.objects)} objects ({summary.cache_hits} from cache, "
                   f"{summary.processed} processed) in {summary.seconds:.1f} s; "
                   f"skipped {len(summary.skipped)}")
@@ -91,8 +97,17 @@ def _import(args: argparse.Namespace, cache: ObjectCache, console: Console) -> i
     return 0 if summary.objects else 1
 
 
+def _index(cache: ObjectCache) -> dict[str, str]:
+    """The library's index; a damaged one is an error that says how to rebuild it."""
+    try:
+        return cache.read_index()
+    except InputFileError as exc:
+        raise InputFileError(exc.path, f"{exc.problem}; 'sdfpack objects import' rebuilds "
+                                       "it") from None
+
+
 def _list(cache: ObjectCache, console: Console) -> int:
-    index = cache.read_index()
+    index = _index(cache)
     if not index:
         console.print(f"no imported objects in {cache.root} (run 'sdfpack objects import')")
         return 1
@@ -101,7 +116,8 @@ def _list(cache: ObjectCache, console: Console) -> int:
     for name, key in index.items():
         meta = cache.load_meta(key)
         if meta is None:
-            table.add_row(name, "-", "-", "-", "-", "-", "-", "cache entry missing")
+            table.add_row(name, "-", "-", "-", "-", "-", "-",
+                          "cache entry missing or damaged (import again)")
             continue
         size = " x ".join(f"{e * 100:.1f}" for e in meta["extents"])
         shape_meta = (meta.get("shape") or {}).get("metadata", {})
@@ -114,11 +130,11 @@ def _list(cache: ObjectCache, console: Console) -> int:
 
 
 def _show(args: argparse.Namespace, cache: ObjectCache, console: Console) -> int:
-    key = cache.read_index().get(args.name)
-    obj = cache.load(key) if key else None
-    if obj is None:
+    key = _index(cache).get(args.name)
+    if key is None:
         raise InvalidInputError(f"object '{args.name}' is not in the library at {cache.root}; "
                                 "see 'sdfpack objects list'")
+    obj = cache.read_entry(key)  # a damaged entry: an error naming its file
     out = Path(args.out) if args.out else Path(f"{args.name}.png")
     atomic_write_bytes(out, render_png(obj))
     console.print(f"wrote {out}")

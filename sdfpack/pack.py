@@ -16,7 +16,7 @@ from rich.table import Table
 from objectlib.records import PIPELINE_VERSION
 from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, StepRecord, run_episode
-from planner.errors import InvalidInputError
+from planner.errors import InputFileError, InvalidInputError, UnknownNameError
 from planner.fileio import check_writable
 from planner.packer import Packer, PackerConfig
 from planner.sequences import generate_sequences, load_sequences
@@ -47,7 +47,15 @@ def _sequence(args: argparse.Namespace, shapes: dict[str, ObjectShape]) -> list[
     file, sep, index = args.sequence.rpartition(":")
     if not sep or not index.isdigit():
         file, index = args.sequence, "0"
-    return load_sequences(file, list(shapes)).resolve(shapes, int(index))
+    loaded = load_sequences(file, list(shapes))
+    case = int(index)
+    if case >= len(loaded.sequences):
+        raise InputFileError(file, f"holds {len(loaded.sequences)} sequences: no sequence "
+                                   f"{case} (--sequence FILE:IDX counts from 0)")
+    try:
+        return loaded.resolve(shapes, case)
+    except UnknownNameError as exc:
+        raise InputFileError(file, f"sequences.{case}: {exc}") from None
 
 
 def _step_payload(record: StepRecord, heightmap_after: np.ndarray, tsdf) -> tuple[dict, dict]:

@@ -165,7 +165,7 @@ def test_report_only_rebuilds_the_report(serial_run: Path, tmp_path: Path) -> No
     (["--methods", "sdf,nope"], "method 'nope' does not exist. Available: dblf, first_fit"),
     (["--container", "0.3x0.3"], "container size '0.3x0.3' is not of the form WxDxH"),
     (["--sequences", "/nonexistent/seq.json"],
-     "sequence file '/nonexistent/seq.json' does not exist"),
+     "/nonexistent/seq.json: does not exist"),
     (["--mode", "sideways"], "mode 'sideways' does not exist. Available: geometric, physics"),
     (["--scan", "xray"], "scan 'xray' does not exist. Available: exact, render"),
     (["--backend", "spark"], "backend 'spark' does not exist. Available: process, ray"),

@@ -138,7 +138,7 @@ def _write(tmp_path, content, name="s.json"):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(InvalidInputError, match="does not exist"):
+    with pytest.raises(InvalidInputError, match="nope.json: does not exist"):
         load_sequences(tmp_path / "nope.json")
     with pytest.raises(InvalidInputError):
         load_sequences(tmp_path)  # a directory
@@ -222,7 +222,7 @@ def test_npy_object_dtype_is_refused_without_pickle(tmp_path, monkeypatch):
     monkeypatch.setattr(np, "load", spy)
     with pytest.raises(InvalidInputError):
         load_sequences(path, objects=NAMES)
-    assert calls and not any(calls)  # never loaded with allow_pickle=True
+    assert not any(calls)  # never loaded with allow_pickle=True (read_npy: not at all)
 
 
 def test_npy_garbage_file(tmp_path):
