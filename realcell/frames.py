@@ -13,6 +13,7 @@ its ``metadata.yaml`` is beside it, otherwise on its own with the ROS 2 message 
 from __future__ import annotations
 
 import contextlib
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -201,12 +202,18 @@ def _scaled(array: np.ndarray, scale: float) -> np.ndarray:
 def _png_depth(path: Path, scale: float, source: str) -> np.ndarray:
     """A 16-bit greyscale PNG depth frame times ``scale`` in [m]."""
     try:
-        with path.open("rb") as handle:
-            header = handle.read(33)
+        size = path.stat().st_size
+        if size > MAX_PNG_BYTES:
+            raise JobError(source, None, f"{size} bytes: larger than {MAX_PNG_BYTES}")
+        data = path.read_bytes()
     except OSError as err:
         raise JobError(source, None, f"cannot be read: {one_line(err)}") from None
+    header = data[:33]
     if len(header) < 33 or header[:8] != _PNG_SIGNATURE or header[12:16] != b"IHDR":
         raise JobError(source, None, "not a PNG file")
+    damage = _png_damage(data)
+    if damage is not None:  # decoders fill a cut-off image with zeros without a word
+        raise JobError(source, None, f"damaged PNG: {damage}")
     bits, colour = header[24], header[25]
     if bits != 16 or colour != 0:
         kind = _PNG_COLOURS.get(colour, f"colour type {colour}")
@@ -222,6 +229,29 @@ def _png_depth(path: Path, scale: float, source: str) -> np.ndarray:
         raise JobError(source, None, f"PNG decoded as {image.dtype} {image.shape}, not a 16-bit "
                                      "single-channel image")
     return _scaled(image, scale)
+
+
+MAX_PNG_BYTES = 2**30
+"""Largest PNG depth frame read [bytes]."""
+
+
+def _png_damage(data: bytes) -> str | None:
+    """What is wrong with a PNG's chunk structure (a bad CRC, a cut-off chunk, no IEND,
+    bytes after it), or None."""
+    at = len(_PNG_SIGNATURE)
+    while at + 12 <= len(data):
+        length = int.from_bytes(data[at:at + 4], "big")
+        kind = data[at + 4:at + 8]
+        end = at + 12 + length
+        if end > len(data):
+            return f"chunk {kind!r} is cut off"
+        crc = int.from_bytes(data[end - 4:end], "big")
+        if zlib.crc32(data[at + 4:end - 4]) != crc:
+            return f"chunk {kind!r} fails its CRC"
+        at = end
+        if kind == b"IEND":
+            return None if at == len(data) else f"{len(data) - at} bytes after the end"
+    return "cut off (no IEND chunk)"
 
 
 def read_bag_camera_info(path: str | Path, topic: str | None = None,

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from dataclasses import asdict
 
@@ -32,8 +33,11 @@ from sdfpack.bench_run import execute
 from sdfpack.bench_setup import pending_tasks, prepare_run
 from sdfpack.report import build_report
 
+LOG = logging.getLogger(__name__)
+
 
 def _fail(message: object) -> int:
+    LOG.error("error: %s", message)
     print(f"sdfpack bench: error: {message}", file=sys.stderr)
     return 2
 
@@ -68,6 +72,7 @@ def run_bench(args: argparse.Namespace, console: Console | None = None) -> int:
             path = build_report(args.out, console)
         except (ValueError, OSError) as exc:
             return _fail(exc)
+        LOG.info("report: %s", path)
         console.print(f"report: {path}")
         return 0
     try:
@@ -76,6 +81,10 @@ def run_bench(args: argparse.Namespace, console: Console | None = None) -> int:
     except (PlannerError, ValueError, OSError) as exc:
         return _fail(exc)
     pending = pending_tasks(settings.out, tasks)
+    LOG.info("%d tasks (%s; orders %s; mode %s), %d already done, %d to run with %d "
+             "worker(s) on %s", len(tasks), ",".join(settings.methods),
+             ",".join(settings.orders), settings.mode, len(tasks) - len(pending), len(pending),
+             settings.workers, settings.backend)
     console.print(f"{len(tasks)} tasks, {len(tasks) - len(pending)} already done, "
                   f"{len(pending)} to run with {settings.workers} worker(s)")
     notes: list[str] = []
@@ -91,6 +100,7 @@ def run_bench(args: argparse.Namespace, console: Console | None = None) -> int:
         else:
             (settings.out / "errors.json").unlink(missing_ok=True)
     except KeyboardInterrupt:
+        LOG.warning("interrupted")
         notes.append("The run was interrupted; rerun with the same --out to finish it.")
         code = 130
     finally:
@@ -99,5 +109,8 @@ def run_bench(args: argparse.Namespace, console: Console | None = None) -> int:
             notes.append(f"{len(retried)} cases failed once and were retried "
                          "(see retried.json).")
         path = build_report(settings.out, console, notes)
+    for note in notes:
+        LOG.info("note: %s", note)
+    LOG.info("report: %s", path)
     console.print(f"report: {path}")
     return code

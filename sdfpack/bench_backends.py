@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection, wait
@@ -54,13 +55,21 @@ def _error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
 
 
+def with_traceback(exc: BaseException, trace: str | None = None) -> str:
+    """A failed case's error for the driver: the one-line error, then the traceback (the
+    driver keeps the first line in its records and logs the rest, see
+    :mod:`sdfpack.bench_run`)."""
+    trace = trace if trace is not None else "".join(traceback.format_exception(exc))
+    return f"{_error(exc)}\n{trace[-20_000:]}"
+
+
 def _process_main(conn: Connection, init: WorkerInit) -> None:
     """A worker process: builds its runner, then runs the tasks it is sent until the pipe
     closes (the driver finished, or died)."""
     try:
         runner = CaseRunner(init)
     except Exception as exc:
-        conn.send(("init", None, _error(exc)))
+        conn.send(("init", None, with_traceback(exc)))
         return
     while True:
         try:
@@ -69,8 +78,8 @@ def _process_main(conn: Connection, init: WorkerInit) -> None:
             break
         try:
             record = runner.run(task, attempt)
-        except Exception as exc:  # the case's error goes back to the driver
-            message: tuple = ("done", None, _error(exc))
+        except Exception as exc:  # the case's error (and traceback) goes back to the driver
+            message: tuple = ("done", None, with_traceback(exc))
         else:
             message = ("done", record, None)
         try:
@@ -238,7 +247,7 @@ class RayBackend:
                 record = ray.get(ref)
             except ray.exceptions.RayTaskError as exc:  # the case raised
                 cause = getattr(exc, "cause", None) or exc
-                finished.append((slot, None, _error(cause), False))
+                finished.append((slot, None, with_traceback(cause, str(exc)), False))
             except (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError,
                     ray.exceptions.ObjectLostError) as exc:
                 finished.append((slot, None, f"worker died: {_error(exc)}", True))

@@ -3,9 +3,11 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 from rich.console import Console
 from rich.progress import (
@@ -18,9 +20,11 @@ from rich.progress import (
 )
 
 from sdfpack.bench_args import BenchSettings
-from sdfpack.bench_backends import make_backend, schedule
+from sdfpack.bench_backends import make_backend, schedule, with_traceback
 from sdfpack.bench_records import CaseRecord, write_record
 from sdfpack.bench_tasks import FAULT_ENV, Task, TaskError, WorkerContext, WorkerInit, run_case
+
+LOG = logging.getLogger(__name__)
 
 
 def _run_serial(ctx: WorkerContext, tasks: Sequence[Task],
@@ -29,9 +33,23 @@ def _run_serial(ctx: WorkerContext, tasks: Sequence[Task],
         try:
             record = run_case(ctx, task)
         except Exception as exc:  # one broken case must not stop the benchmark
-            done(task, None, f"{type(exc).__name__}: {exc}")
+            done(task, None, with_traceback(exc))
         else:
             done(task, record, None)
+
+
+def _split(error: str) -> tuple[str, str]:
+    """A failure's one-line error and the rest (its traceback, when the worker sent one)."""
+    summary, _, detail = error.partition("\n")
+    return summary, detail.strip()
+
+
+def _log_failure(what: str, task: Task, error: str) -> str:
+    """Logs a failed case with its traceback; returns the one-line error."""
+    summary, detail = _split(error)
+    LOG.error("%s %s %s case %d: %s%s", what, task.method, task.order, task.case, summary,
+              f"\n{detail}" if detail else "")
+    return summary
 
 
 def execute(settings: BenchSettings, ctx: WorkerContext, tasks: Sequence[Task],
@@ -58,16 +76,23 @@ def execute(settings: BenchSettings, ctx: WorkerContext, tasks: Sequence[Task],
         def done(task: Task, record: CaseRecord | None, error: str | None) -> None:
             if record is not None:
                 write_record(settings.out, record)
+                LOG.info("done %s %s case %d: %.1f cm3 packed, %d objects, %.1f s",
+                         task.method, task.order, task.case,
+                         record.metrics.packed_volume * 1e6, record.metrics.count,
+                         record.wall_time)
             else:
-                errors.append(TaskError(task, error or "unknown error"))
+                error = _log_failure("failed", task, error or "unknown error")
+                errors.append(TaskError(task, error))
                 progress.console.print(f"[red]failed[/] {task.method} {task.order} case "
-                                       f"{task.case}: {error}")
+                                       f"{task.case}: {error}", markup=False)
             finished[0] += 1
             rate = finished[0] / max(time.perf_counter() - started, 1e-9)
             progress.update(bar, advance=1, description=f"{task.method} {task.order}",
                             rate=f"{rate * 60:.1f} cases/min")
 
         def retry(failure: TaskError) -> None:
+            failure = replace(failure, error=_log_failure("retrying", failure.task,
+                                                          failure.error))
             retried.append(failure)
             progress.console.print(f"[yellow]retrying[/] {failure.task.method} "
                                    f"{failure.task.order} case {failure.task.case}: "

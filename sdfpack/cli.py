@@ -1,18 +1,25 @@
 """Command line entry point ``sdfpack``: the composition root of planner, twin and web.
 
-Every bad input ends in one line on stderr naming the problem and exit status 2.
+Every bad input ends in one line on stderr naming the problem and exit status 2. The
+long-running commands (``pack``, ``bench``, ``record``, ``rehearse``) also append what was
+run, their milestones and any failure (with the traceback of an unexpected one) to
+``log.txt`` in their directory (:mod:`sdfpack.commandlog`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from rich.console import Console
 
 from planner.errors import PlannerError
 from planner.threads import limit_threads
+from sdfpack.commandlog import LOGGER, command_log
 from twin.runlog import RunDirError
 
 
@@ -43,50 +50,81 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _dispatch(args: argparse.Namespace, console: Console) -> int:
+    """Runs the sub-command ``args.command``; returns its exit status."""
+    if args.command == "pack":
+        from sdfpack.pack import run_pack
+
+        return run_pack(args, console)
+    if args.command == "record":
+        from sdfpack.record import run_record
+
+        return run_record(args, console)
+    if args.command == "objects":
+        from sdfpack.objects_cli import run_objects
+
+        return run_objects(args, console)
+    if args.command == "rehearse":
+        from sdfpack.rehearse import run_rehearse
+
+        return run_rehearse(args, console)
+    if args.command == "calibrate":
+        from sdfpack.calibrate_cli import run_calibrate
+
+        return run_calibrate(args, console)
+    if args.command == "serve":
+        from sdfpack.serve import run_serve
+
+        return run_serve(args, console)
+    if args.command == "view":
+        from web.view import run_view
+
+        return run_view(args, console)
+    from sdfpack.bench import run_bench
+
+    return run_bench(args)
+
+
+def _has(name: str) -> Callable[[Path], bool]:
+    return lambda folder: (folder / name).is_file()
+
+
+LOGGED: dict[str, tuple[str, Callable[[Path], bool]]] = {
+    "pack": ("out", _has("run.json")),
+    "bench": ("out", lambda folder: (folder / "config.json").is_file()
+              or (folder / "cases").is_dir()),
+    "record": ("run_dir", _has("run.json")),
+    "rehearse": ("out", _has("plan.json")),
+}
+"""Commands that write ``log.txt``: the argument naming their directory, and when that
+directory is theirs (:mod:`sdfpack.commandlog`)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs ``sdfpack``; returns the process exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     limit_threads(1)
     console = Console(stderr=False)
-    try:
-        if args.command == "pack":
-            from sdfpack.pack import run_pack
-
-            return run_pack(args, console)
-        if args.command == "record":
-            from sdfpack.record import run_record
-
-            return run_record(args, console)
-        if args.command == "objects":
-            from sdfpack.objects_cli import run_objects
-
-            return run_objects(args, console)
-        if args.command == "rehearse":
-            from sdfpack.rehearse import run_rehearse
-
-            return run_rehearse(args, console)
-        if args.command == "calibrate":
-            from sdfpack.calibrate_cli import run_calibrate
-
-            return run_calibrate(args, console)
-        if args.command == "serve":
-            from sdfpack.serve import run_serve
-
-            return run_serve(args, console)
-        if args.command == "view":
-            from web.view import run_view
-
-            return run_view(args, console)
-        from sdfpack.bench import run_bench
-
-        return run_bench(args)
-    except (PlannerError, RunDirError) as exc:
-        print(f"sdfpack {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"sdfpack {args.command}: interrupted", file=sys.stderr)
-        return 130
+    logged = LOGGED.get(args.command)
+    folder = getattr(args, logged[0], None) if logged else None
+    with (command_log(Path(folder), logged[1], args.command, argv) if folder is not None
+          else contextlib.nullcontext(logging.getLogger(LOGGER))) as log:
+        try:
+            code = _dispatch(args, console)
+        except (PlannerError, RunDirError) as exc:
+            log.error("error: %s", exc)
+            print(f"sdfpack {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            log.warning("interrupted")
+            print(f"sdfpack {args.command}: interrupted", file=sys.stderr)
+            return 130
+        except BaseException:
+            log.exception("unexpected error")
+            raise
+        log.info("finished: exit status %d", code)
+        return code
 
 
 if __name__ == "__main__":

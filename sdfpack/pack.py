@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import platform
 import time
 from dataclasses import asdict
@@ -32,6 +33,8 @@ from sdfpack.twin_setup import (
     twin_shapes,
 )
 from twin.runlog import check_run_target
+
+LOG = logging.getLogger(__name__)
 
 
 def _sequence(args: argparse.Namespace, shapes: dict[str, ObjectShape]) -> list[ObjectShape]:
@@ -160,6 +163,9 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     for warning in loaded.warnings:
         console.print(f"[yellow]warning:[/] {warning}")
     sequence = _sequence(args, loaded.shapes)
+    LOG.info("%s: %d objects loaded, a sequence of %d, method %s, order %s, buffer %d, "
+             "mode %s, container %s", args.out, len(loaded.shapes), len(sequence), args.method,
+             args.order, args.buffer, args.mode, container.label())
     executor = twin_executor(args, container, sequence, console, camera)
     if executor is not None:
         sequence = twin_shapes(sequence, executor, twin_clearance(args))
@@ -201,6 +207,11 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
             writer.write_step(
                 info, arrays, {"packed_volume": packed_volume, "steps": record.step + 1}
             )
+            chosen = record.placement.object_name if record.placement is not None else None
+            LOG.info("step %d: %s %s; %.1f cm3 packed, %.2f s planning", record.step,
+                     chosen or "nothing fitted of", "placed" if record.success else
+                     f"failed ({', '.join(record.failed_objects) or chosen})",
+                     packed_volume * 1e6, record.plan_time)
             if live is not None:
                 live.refresh()
                 live.select_step(record.step)
@@ -221,12 +232,15 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     # set-up, episode and records, without the video (since the resume, for a resumed run)
     metrics["wall_time"] = time.perf_counter() - started
     writer.finish(metrics)
+    LOG.info("finished: %d objects packed, %d failed, %.1f cm3, %.1f s", result.metrics.count,
+             result.metrics.failed, result.metrics.packed_volume * 1e6, metrics["wall_time"])
     _print_summary(console, result, Path(args.out))
     if args.video:
         from sdfpack.record import record
         from twin.video import VideoOptions
 
         frames = record(args.out, args.video, VideoOptions(), console)
+        LOG.info("video: %s (%d frames)", args.video, frames)
         console.print(f"video: [bold]{args.video}[/] ({frames} frames)")
     if live is not None:
         _linger(live, args.view_linger, console)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import subprocess
 import sys
@@ -256,6 +257,7 @@ def run_record(args: argparse.Namespace, console: Console) -> int:
         if still is not None or sheet is not None:
             for path in record_images(args.run_dir, options, still, step, sheet, every,
                                       columns, console):
+                logging.getLogger(__name__).info("wrote %s", path)
                 console.print(f"wrote [bold]{path}[/]")
         if not video:
             return 0
@@ -265,6 +267,9 @@ def run_record(args: argparse.Namespace, console: Console) -> int:
             raise
         return _retry_with_osmesa(args, output if video else None, exc, console)
     seconds = time.perf_counter() - start
+    logging.getLogger(__name__).info("wrote %s: %d frames at %dx%d, %g fps, in %.1f s", output,
+                                     frames, options.width, options.height, options.fps,
+                                     seconds)
     console.print(f"wrote [bold]{output}[/]: {frames} frames, {frames / options.fps:.1f} s of "
                   f"video at {options.width}x{options.height}, {options.fps:g} fps "
                   f"(rendered in {seconds:.1f} s)")

@@ -8,6 +8,7 @@ the output directory (:mod:`realcell.plan_dir`).
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 from collections.abc import Mapping
 
@@ -89,8 +90,13 @@ def run_rehearse(args: argparse.Namespace, console: Console) -> int:
         return run_after(job, args, console)
     options = RehearseOptions(rehearse=args.rehearse, speed_scale=args.speed_scale)
     objects = job_objects(job, console)
+    log = logging.getLogger(__name__)
+    log.info("job %s: %d frames, buffer %s", args.job, len(job.frames), ", ".join(job.buffer))
     plan = rehearse(job, objects, options)
+    log.info("rehearsal: %s; %d step(s)%s", plan.status, len(plan.steps),
+             f"; {plan.message}" if plan.message else "")
     out = write_plan_dir(args.out, job, plan)
+    log.info("wrote %s", out)
     _print_plan(console, plan, out, objects)
     return 0
 

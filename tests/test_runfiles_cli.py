@@ -36,8 +36,10 @@ def _refused(result: subprocess.CompletedProcess, command: str, file: Path) -> s
 
 
 def _files(folder: Path) -> dict[str, bytes]:
-    """Every file below ``folder`` (hidden temporaries too) and its bytes."""
-    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    """Every file below ``folder`` (hidden temporaries too) and its bytes, but the command
+    log (``log.txt``: the refusal is appended to it, see sdfpack.commandlog)."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*")
+            if p.is_file() and p.name != "log.txt"}
 
 
 @pytest.fixture(scope="module")
