@@ -92,7 +92,8 @@ def step_volume_curves(groups: dict[str, list[CaseRecord]], title: str) -> Figur
 
 
 def drift_histogram(groups: dict[str, list[CaseRecord]], title: str) -> Figure:
-    """Share of placements per drift bin [mm], one outline per method."""
+    """Share of placements per drift bin [mm] (log scale: the tail matters), one outline
+    per method."""
     figure = Figure(figsize=(6.5, 4.2))
     axes = figure.add_subplot()
     for method, group in groups.items():
@@ -104,6 +105,7 @@ def drift_histogram(groups: dict[str, list[CaseRecord]], title: str) -> Figure:
                   weights=np.full(drifts.size, 1.0 / drifts.size),
                   label=METHOD_LABELS.get(method, method))
     axes.axvline(10.0, color="0.4", linestyle="--", linewidth=1)
+    axes.set_yscale("log")
     _label(axes, "drift of the placement [mm] (last bin: 30 mm and more)",
            "share of placements", title)
     return figure
