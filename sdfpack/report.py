@@ -64,8 +64,9 @@ def _timing_cells(row: TimingRow) -> list[str]:
     return [row.order, str(row.decisions), f"{row.median * 1e3:.1f}", f"{row.p95 * 1e3:.1f}"]
 
 
+ROBOT_COLUMN = "Picks failed / unreachable / wall hits"
 TWIN_HEADER = ("Method", "Placements", "Realised (1 cm, 5 deg)", "Drift p50 / p95 [mm]",
-               "Tilt p95 [deg]", "Lost", "Set aside", "Picks failed / unreachable / wall hits",
+               "Tilt p95 [deg]", "Lost", "Set aside", ROBOT_COLUMN,
                "s/decision", "plan / scan / settle / rehearse [s/case]")
 
 
@@ -75,9 +76,17 @@ def volume_table(records: Sequence[CaseRecord], order: str) -> list[str]:
 
 
 def twin_table(records: Sequence[CaseRecord], order: str) -> list[str]:
-    """The markdown lines of one order setting's execution table (twin records; [] without)."""
+    """The markdown lines of one order setting's execution table (twin records; [] without).
+    The arm's column (failed picks, unreachable placements, wall hits) only with robot
+    records."""
     rows = _twin_rows(records, order)
-    return _markdown_table(TWIN_HEADER, rows) if rows else []
+    if not rows:
+        return []
+    if not any(r.mode == "robot" for r in records if r.order == order):
+        column = TWIN_HEADER.index(ROBOT_COLUMN)
+        return _markdown_table(TWIN_HEADER[:column] + TWIN_HEADER[column + 1:],
+                               (row[:column] + row[column + 1:] for row in rows))
+    return _markdown_table(TWIN_HEADER, rows)
 
 
 def timing_table(records: Sequence[CaseRecord]) -> list[str]:

@@ -109,6 +109,7 @@ def test_physics_cases_record_the_twin(process_run: Path) -> None:
     twin = full
     assert math.isfinite(twin["tilt_p95"]) and twin["tilt_p95"] >= 0
     assert twin["failed_picks"] == twin["unreachable"] == twin["wall_hits"] == 0  # no arm
+    assert "Picks failed" not in (process_run / "RESULTS.md").read_text()  # no arm column
 
 
 def test_robot_mode_cases_place_with_the_arm(boxes: Path, tmp_path: Path) -> None:
