@@ -104,6 +104,7 @@ def test_a_failing_bench_case_has_its_error_and_traceback_in_the_log(
 
 def test_an_unexpected_exception_is_logged_with_its_traceback(tmp_path: Path) -> None:
     (tmp_path / "run.json").write_text("{}")
+    before = _handlers()
     with pytest.raises(ZeroDivisionError), \
             command_log(tmp_path, lambda f: (f / "run.json").is_file(), "pack", ["pack"]) as log:
         try:
@@ -114,4 +115,4 @@ def test_an_unexpected_exception_is_logged_with_its_traceback(tmp_path: Path) ->
     text = (tmp_path / LOG_FILE).read_text()
     assert "run: sdfpack pack" in text and "unexpected error" in text
     assert "Traceback (most recent call last)" in text and "ZeroDivisionError" in text
-    assert not logging.getLogger(LOGGER).handlers
+    assert _handlers() == before
