@@ -138,7 +138,7 @@ def _write(tmp_path, content, name="s.json"):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(InvalidInputError, match="nope.json: does not exist"):
+    with pytest.raises(InvalidInputError, match=r"nope\.json: does not exist"):
         load_sequences(tmp_path / "nope.json")
     with pytest.raises(InvalidInputError):
         load_sequences(tmp_path)  # a directory
