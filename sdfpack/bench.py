@@ -26,6 +26,7 @@ from dataclasses import asdict
 from rich.console import Console
 
 from planner.errors import PlannerError
+from planner.fileio import remove_stale_temporaries
 from sdfpack.bench_args import settings_from_args
 from sdfpack.bench_files import load_config, load_retried
 from sdfpack.bench_records import write_atomic
@@ -81,6 +82,8 @@ def run_bench(args: argparse.Namespace, console: Console | None = None) -> int:
     except (PlannerError, ValueError, OSError) as exc:
         return _fail(exc)
     pending = pending_tasks(settings.out, tasks)
+    for folder in [settings.out, *settings.out.glob("cases/*/*")]:  # a killed run's leftovers
+        remove_stale_temporaries(folder)
     LOG.info("%d tasks (%s; orders %s; mode %s), %d already done, %d to run with %d "
              "worker(s) on %s", len(tasks), ",".join(settings.methods),
              ",".join(settings.orders), settings.mode, len(tasks) - len(pending), len(pending),

@@ -77,7 +77,10 @@ def _dispatch(args: argparse.Namespace, console: Console) -> int:
 
         return run_serve(args, console)
     if args.command == "view":
+        from sdfpack.hosts import check_host
         from web.view import run_view
+
+        check_host(args.host, args.allow_remote, console, "see the run")
 
         return run_view(args, console)
     from sdfpack.bench import run_bench
@@ -100,8 +103,25 @@ LOGGED: dict[str, tuple[str, Callable[[Path], bool]]] = {
 directory is theirs (:mod:`sdfpack.commandlog`)."""
 
 
+def _gl_backend_error() -> str | None:
+    """Why MuJoCo cannot be imported with this ``MUJOCO_GL`` (an unknown backend), or None.
+
+    Every command imports MuJoCo, which refuses an unknown backend at import time."""
+    try:
+        import mujoco  # noqa: F401
+    except RuntimeError as exc:
+        if "MUJOCO_GL" not in str(exc):
+            raise
+        return f"{exc} (use egl, osmesa or glfw)"
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs ``sdfpack``; returns the process exit status."""
+    problem = _gl_backend_error()
+    if problem is not None:
+        print(f"sdfpack: error: {problem}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     limit_threads(1)

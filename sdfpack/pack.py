@@ -17,11 +17,12 @@ from rich.table import Table
 from objectlib.records import PIPELINE_VERSION
 from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, StepRecord, run_episode
-from planner.errors import InputFileError, InvalidInputError, UnknownNameError
+from planner.errors import InputFileError, InvalidInputError, PlannerError, UnknownNameError
 from planner.fileio import check_writable
 from planner.packer import Packer, PackerConfig
 from planner.sequences import generate_sequences, load_sequences
 from planner.shapes import ObjectShape
+from sdfpack.hosts import check_host
 from sdfpack.objects import load_object_set
 from sdfpack.pack_args import MODES
 from sdfpack.resume import open_run, resumed_args, write_trajectory
@@ -166,8 +167,15 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
     LOG.info("%s: %d objects loaded, a sequence of %d, method %s, order %s, buffer %d, "
              "mode %s, container %s", args.out, len(loaded.shapes), len(sequence), args.method,
              args.order, args.buffer, args.mode, container.label())
+    if args.view:
+        check_host(args.host, getattr(args, "allow_remote", False), console, "see the run")
     executor = twin_executor(args, container, sequence, console, camera)
     if executor is not None:
+        try:
+            executor.camera.open()  # no GL context: one error before the run is written
+        except PlannerError:
+            executor.close()
+            raise
         sequence = twin_shapes(sequence, executor, twin_clearance(args))
     meta = _meta(args, container, config, sequence)
     if executor is not None:

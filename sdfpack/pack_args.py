@@ -59,7 +59,10 @@ def add_pack_arguments(parser: argparse.ArgumentParser) -> None:
                              "with a D435's lens 0.6)")
     parser.add_argument("--view", action="store_true", help="stream the run to the web viewer")
     parser.add_argument("--video", default=None, help="also record the run to this .mp4 or .gif")
-    parser.add_argument("--host", default="127.0.0.1", help="viewer address (with --view)")
+    parser.add_argument("--host", default="127.0.0.1", help="viewer address (with --view; "
+                        "default 127.0.0.1, another needs --allow-remote)")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="let --view bind to a non-loopback address")
     parser.add_argument("--port", type=int, default=8080, help="viewer port (with --view)")
     parser.add_argument("--view-linger", type=float, default=-1.0,
                         help="seconds to keep serving after the episode (default: until Ctrl-C)")

@@ -15,7 +15,6 @@ import argparse
 import base64
 import binascii
 import dataclasses
-import ipaddress
 import threading
 from collections.abc import Sequence
 from typing import Literal
@@ -33,6 +32,7 @@ from realcell.frames import check_depth_frame
 from realcell.job import Job, load_job
 from realcell.plan_dir import plan_record
 from realcell.rehearse import RehearseOptions, SceneCache, rehearse
+from sdfpack.hosts import check_host
 from sdfpack.rehearse import job_objects
 
 MAX_BODY_BYTES = 64 * 1024 * 1024
@@ -169,18 +169,3 @@ def run_serve(args: argparse.Namespace, console: Console) -> int:
                   f"(OpenAPI page: /docs)")
     uvicorn.run(make_app(service), host=args.host, port=args.port, log_level="warning")
     return 0
-
-
-def check_host(host: str, allow_remote: bool, console: Console) -> None:
-    """Raises unless ``host`` is a loopback address or ``allow_remote`` is set (then warns)."""
-    try:
-        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        loopback = False
-    if loopback:
-        return
-    if not allow_remote:
-        raise JobError("--host", None, f"{host} is not a loopback address; add --allow-remote "
-                       f"to serve other machines")
-    console.print(f"[yellow]warning:[/] serving on {host}: anyone who reaches it can request "
-                  f"plans")

@@ -2,12 +2,38 @@
 
 from __future__ import annotations
 
+import os
+import warnings
+
 import mujoco
 import numpy as np
 
 from planner.depth import DepthFrame
+from planner.errors import PlannerError
 from planner.scan import ScanResult, heightmap_from_frames
 from twin.cell import Cell, cell_camera_names
+
+
+class RendererError(PlannerError):
+    """MuJoCo cannot make an offscreen rendering context here (no GL backend, no display)."""
+
+
+def open_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """A ``mujoco.Renderer``, or one clear error naming the GL backend when none can be made.
+
+    Raises:
+        RendererError: ``MUJOCO_GL``'s backend cannot create a context (its own message, in
+            one line).
+    """
+    try:
+        with warnings.catch_warnings():  # GLFW warns on stderr before it fails
+            warnings.simplefilter("ignore")
+            return mujoco.Renderer(model, height, width)
+    except Exception as exc:  # every GL backend fails differently
+        detail = " ".join(str(exc).split()) or type(exc).__name__
+        raise RendererError(f"cannot create the MuJoCo offscreen renderer with MUJOCO_GL="
+                            f"{os.environ.get('MUJOCO_GL', '(unset)')} ({detail}); try "
+                            "MUJOCO_GL=egl or MUJOCO_GL=osmesa (needs libOSMesa)") from None
 
 
 class ScanCamera:
@@ -28,10 +54,18 @@ class ScanCamera:
     @property
     def _renderer(self) -> mujoco.Renderer:
         if self._made is None:
-            self._made = mujoco.Renderer(self.model, self.cell.camera.height,
-                                         self.cell.camera.width)
+            self._made = open_renderer(self.model, self.cell.camera.height,
+                                       self.cell.camera.width)
             self._made.enable_depth_rendering()
         return self._made
+
+    def open(self) -> None:
+        """Makes the rendering context now (a command checks it before writing anything).
+
+        Raises:
+            RendererError: no context can be made here.
+        """
+        self._renderer  # noqa: B018 - made on first use
 
     def __enter__(self) -> ScanCamera:
         return self

@@ -8,6 +8,7 @@ contacts on its own spot far below the cell until it is placed, so the model com
 from __future__ import annotations
 
 import math
+import os
 from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Protocol
@@ -37,6 +38,24 @@ from twin.world import apply_physics_options
 
 PARKING_Z = -20.0  # [m] height of the parking spots
 PARKING_PITCH = 0.6  # [m] spacing of parking spots
+
+TWIN_FAULT_ENV = "SDFPACK_TWIN_FAULT"
+"""Fault injection for the tests of the twin's failure handling: ``KIND:N`` with KIND
+``blowup`` (a NaN velocity is put into the placed object as its settling starts, so MuJoCo's
+state diverges) or ``unreachable`` (robot mode: the IK reaches no release pose), at the N-th
+placement (from 0) an executor executes. Read once when the executor is built; off when
+unset."""
+
+
+def _twin_fault() -> tuple[str, int] | None:
+    """The fault :data:`TWIN_FAULT_ENV` asks for, or None."""
+    spec = os.environ.get(TWIN_FAULT_ENV)
+    if not spec:
+        return None
+    kind, _, at = spec.partition(":")
+    if kind not in ("blowup", "unreachable") or not at.isdigit():
+        raise PlannerError(f"{TWIN_FAULT_ENV}='{spec}' is not blowup:N or unreachable:N")
+    return kind, int(at)
 
 
 class ObjectModel(Protocol):
@@ -79,6 +98,9 @@ class PhysicsExecutor(Settling):
         self._frames: list[np.ndarray] = []
         self._frame_times: list[float] = []
         self.stopwatch = Stopwatch()
+        self._fault = _twin_fault()
+        self._executions = 0  # placements executed, for the fault injection
+        self._fault_now: str | None = None
         self.cell: Cell = build_cell(container or ContainerSpec(), layout, camera)
         spec = self.cell.spec
         apply_physics_options(spec)
@@ -203,6 +225,7 @@ class PhysicsExecutor(Settling):
                 proposal: Proposal) -> ExecutionOutcome:
         """Spawns the next arrival of ``shape`` at the planned pose (or, with rehearsal, at
         the best-ranked candidate of the same object that rehearses well) and lets it settle."""
+        self._begin_execution()
         index = self._arrival(shape.name)
         candidates = candidate_pool(shape, self.cell.container, placement, proposal)
         self._nudges, self._skipped = {}, Counter()
@@ -210,11 +233,16 @@ class PhysicsExecutor(Settling):
                                             lambda c: self._nudged(index, c))
         if chosen is None:
             return self._set_aside(index, proposal, rehearsal)
-        saved = (self.data.qpos.copy(), self.data.qvel.copy(), self.data.time)
+        saved, frames = self._state(), len(self._frames)
         planned_world = self._spawn(index, chosen)
+        if self._fault_now == "blowup":
+            self.data.qvel[self._vadr(index):self._vadr(index) + 6] = np.nan
         settle_time, stable = self._settle()
-        if not stable:  # restore the last good state, count a failure
-            self.data.qpos[:], self.data.qvel[:], self.data.time = saved
+        error = None
+        if not stable:  # restore the last good state (its frames too), count a failure
+            error = f"unstable: {self.instability}; the scene was put back as before"
+            self._set_state(saved)
+            del self._frames[frames:], self._frame_times[frames:]
             self._park(index)
             mujoco.mj_forward(self.model, self.data)
         realisation = self._realisation(index, planned_world, chosen.yaw, settle_time, stable)
@@ -226,7 +254,24 @@ class PhysicsExecutor(Settling):
                                 info={"body": self.bodies[index], **realisation.to_dict(),
                                       **rehearsal, **self._preparation_record(chosen),
                                       "executed": chosen.to_dict(),
+                                      **({} if error is None else {"error": error}),
                                       "timings": self.stopwatch.take()})
+
+    def _begin_execution(self) -> None:
+        """Counts a placement and arms the injected fault (:data:`TWIN_FAULT_ENV`) for it."""
+        at, self._executions = self._executions, self._executions + 1
+        self._fault_now = self._fault[0] if self._fault and self._fault[1] == at else None
+
+    def _state(self) -> np.ndarray:
+        """MuJoCo's whole integration state (positions, velocities, controls, welds, time)."""
+        kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, kind))
+        mujoco.mj_getState(self.model, self.data, state, kind)
+        return state
+
+    def _set_state(self, state: np.ndarray) -> None:
+        """Puts back a state of :meth:`_state`."""
+        mujoco.mj_setState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
 
     def _set_aside(self, index: int, proposal: Proposal, rehearsal: dict) -> ExecutionOutcome:
         """A failed placement without executing it: no candidate rehearsed well enough, or

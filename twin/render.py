@@ -17,12 +17,12 @@ what is packed (a translucent wall seen at a slant tints what is behind it).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 
 import mujoco
 import numpy as np
 
+from twin.camera import RendererError, open_renderer
 from twin.cell import Cell
 from twin.framing import View, cell_views, near_walls, project
 from twin.lowpoly import VISUAL_GROUP
@@ -120,11 +120,9 @@ class FrameRenderer:
         self._walls = np.array([model.geom(n).id for n in Cell.WALL_GEOMS])
         self._wall_groups = model.geom_group[self._walls].copy()
         try:
-            self._renderer = mujoco.Renderer(model, self.tile[1], self.tile[0])
-        except Exception as exc:  # every GL backend fails differently
-            raise VideoError("cannot create the MuJoCo offscreen renderer with MUJOCO_GL="
-                             f"{os.environ.get('MUJOCO_GL', '(unset)')} ({exc}); try "
-                             "MUJOCO_GL=osmesa (needs libOSMesa) or MUJOCO_GL=egl") from None
+            self._renderer = open_renderer(model, self.tile[1], self.tile[0])
+        except RendererError as exc:
+            raise VideoError(str(exc)) from None
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = options.shadows
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = any(

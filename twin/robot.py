@@ -137,6 +137,8 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
 
     def _execute(self, shape: ObjectShape, placement: Placement,
                  proposal: Proposal) -> ExecutionOutcome:
+        self._begin_execution()
+        saved, frames = self._state(), len(self._frames)
         index = self._arrival(shape.name)
         body = self.bodies[index]
         self._heightmap = proposal.heightmap
@@ -180,7 +182,11 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
         self.arm.hold(0.1)
         self._retreat()
         self._moving = index
+        if self._fault_now == "blowup":
+            self.data.qvel[self._vadr(index):self._vadr(index) + 6] = np.nan
         settle_time, stable = self._settle()
+        if not stable and self.instability and "diverged" in self.instability:
+            return self._diverged(index, info, saved, frames, proposal)
         T = self.cell.T_world_container
         planned_world = T[:3, :3] @ np.asarray(pose.position) + T[:3, 3]
         realisation = self._realisation(index, planned_world, pose.yaw, settle_time, stable)
@@ -191,6 +197,21 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
         info["arm_wall_contacts"] = self._arm_wall_contacts
         scan = self._scan(proposal, shape, pose if success else None)
         return ExecutionOutcome(heightmap=scan, success=success, info=info)
+
+    def _diverged(self, index: int, info: dict, saved: np.ndarray, frames: int,
+                  proposal: Proposal) -> ExecutionOutcome:
+        """A placement whose simulation blew up (MuJoCo reset its state): the scene is put
+        back as it was before the pick, its frames dropped, and the placement fails."""
+        self._set_state(saved)
+        del self._frames[frames:], self._frame_times[frames:]
+        self._park(index)
+        self.suction.release(self.data)
+        self.arm.target = self.data.ctrl[self.arm.actuators].copy()
+        mujoco.mj_forward(self.model, self.data)
+        info["error"] = f"unstable: {self.instability}; the scene was put back as before"
+        info.update(stable=False, in_container=False)
+        return ExecutionOutcome(heightmap=self._scan(proposal, None, None), success=False,
+                                info=info)
 
     def _fail(self, index: int, info: dict, reason: str,
               dropped: bool = False) -> ExecutionOutcome:
@@ -219,6 +240,8 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
         """The tool's waypoints to ``placement`` (:meth:`_place_paths`): the first path the
         IK reaches all along, after checking that the cup finds room between walls and
         neighbours (:func:`twin.tool_room.tool_has_room`; raises UnreachableError)."""
+        if self._fault_now == "unreachable":
+            raise UnreachableError("injected IK failure (SDFPACK_TWIN_FAULT)")
         if self._heightmap is not None:
             grasp = np.asarray(placement.position) + self._suction_offset(index, placement)
             if not tool_has_room(self._heightmap, self.cell.container, (grasp[0], grasp[1]),

@@ -25,7 +25,12 @@ from typing import Any
 import numpy as np
 
 from planner.container import ContainerSpec
-from planner.fileio import atomic_write, atomic_write_bytes, unwritable
+from planner.fileio import (
+    atomic_write,
+    atomic_write_bytes,
+    remove_stale_temporaries,
+    unwritable,
+)
 from twin.runfiles import (
     RUN_FORMAT,
     RUN_FORMAT_VERSION,
@@ -96,12 +101,14 @@ class RunWriter:
             self.path.mkdir(parents=True, exist_ok=True)
             for stale in (self.path / "steps").glob("*.npz"):
                 stale.unlink()
+            _remove_temporaries(self.path)
             atomic_write_json(self.path / "run.json", self._run)
 
     @classmethod
     def resume(cls, run_dir: str | os.PathLike) -> RunWriter:
         """Reopens an unfinished run to append steps; a step file its ``run.json`` does not
-        list yet (a crash between the two writes) is removed.
+        list yet (a crash between the two writes) is removed, and so are the temporary files
+        of a killed writer.
 
         Raises:
             RunDirError: not a run directory, or the run already finished.
@@ -117,6 +124,7 @@ class RunWriter:
         for stale in (writer.path / "steps").glob("*.npz"):
             if not stale.stem.isdigit() or int(stale.stem) >= done:
                 stale.unlink()
+        _remove_temporaries(writer.path)
         return writer
 
     @property
@@ -149,6 +157,12 @@ class RunWriter:
             atomic_write_bytes(self.path / "metrics.json", metrics_bytes)
             atomic_write_bytes(self.path / "run.json", run_bytes)
         self._run = finished
+
+
+def _remove_temporaries(run_dir: Path) -> None:
+    """Clears what a killed writer left half-written in a run directory."""
+    remove_stale_temporaries(run_dir)
+    remove_stale_temporaries(run_dir / "steps")
 
 
 @contextmanager

@@ -44,6 +44,20 @@ class SettleParams:
     max_speed: float = 20.0
 
 
+def unstable_reason(model: mujoco.MjModel, data: mujoco.MjData, speed: float,
+                    max_speed: float) -> str | None:
+    """Why the simulation is no longer trustworthy, or None: a non-finite state, a MuJoCo
+    warning (bad qpos/qvel/qacc resets the data), or a body faster than ``max_speed`` [m/s]."""
+    if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
+        return "the simulation diverged (non-finite state)"
+    warnings = check_warnings(model, data)
+    if warnings:
+        return f"the simulation diverged ({warnings[0]})"
+    if speed > max_speed:
+        return f"an object moved at {speed:.3g} m/s (over {max_speed:g} m/s)"
+    return None
+
+
 class Settling:
     """Spawns, settles and measures objects in the executor's scene (a mixin).
 
@@ -64,6 +78,7 @@ class Settling:
     _frame_times: list[float]
     _ball_centres: list[np.ndarray | None]
     _axes: list[RevolutionAxis | None]
+    instability: str | None = None
 
     def _spawn(self, index: int, placement: Placement) -> np.ndarray:
         """Puts the object at ``placement`` just above its rest height; returns the planned
@@ -103,20 +118,25 @@ class Settling:
             del self._frames[frames:], self._frame_times[frames:]
 
     def _settle(self, record: bool = True, max_time: float | None = None) -> tuple[float, bool]:
-        """Steps until every object in the container rests; returns (time, stayed stable)."""
+        """Steps until every object in the container rests; returns (time, stayed stable).
+
+        A simulation that blows up (NaN or huge state, which MuJoCo answers by resetting
+        it, or a body faster than ``max_speed``) stops at once and is unstable;
+        ``instability`` then says why (None after a stable settle)."""
         p, dt = self.params, self.model.opt.timestep
         max_time = p.max_time if max_time is None else max_time
         for i in range(len(self.data.warning)):  # count only this placement's warnings
             self.data.warning[i].number = 0
         rest, elapsed = 0.0, 0.0
+        self.instability = None
         while elapsed < max_time:
             mujoco.mj_step(self.model, self.data)
             if record:
                 self._record()
             elapsed += dt
             speeds = self._speeds()
-            if not np.isfinite(self.data.qpos).all() or speeds[0] > p.max_speed \
-                    or check_warnings(self.model, self.data):
+            self.instability = unstable_reason(self.model, self.data, speeds[0], p.max_speed)
+            if self.instability is not None:
                 return elapsed, False
             rest = rest + dt if speeds[0] < p.linear_tolerance and \
                 speeds[1] < p.angular_tolerance else 0.0

@@ -17,13 +17,19 @@ def add_view_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by pack")
     parser.add_argument("--port", type=int, default=8080, help="TCP port (0: any free port)")
     parser.add_argument("--host", default="127.0.0.1",
-                        help="address to bind (default loopback only)")
+                        help="address to bind (default 127.0.0.1; another needs "
+                        "--allow-remote)")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="allow binding to a non-loopback address (prints a warning)")
     parser.add_argument("--compare", metavar="RUN_DIR",
                         help="second run directory shown beside the first")
 
 
 def run_view(args: argparse.Namespace, console: Console) -> int:
-    """Serves the viewer until Ctrl-C; returns the exit status (2 for a bad run directory)."""
+    """Serves the viewer until Ctrl-C; returns the exit status (2 for a bad run directory).
+
+    The command line checks ``--host`` first (:func:`sdfpack.hosts.check_host`: loopback
+    unless ``--allow-remote``)."""
     try:
         app = ReplayApp(args.run_dir, host=args.host, port=args.port,
                         compare=getattr(args, "compare", None))
