@@ -33,7 +33,7 @@ def open_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Rend
         detail = " ".join(str(exc).split()) or type(exc).__name__
         raise RendererError(f"cannot create the MuJoCo offscreen renderer with MUJOCO_GL="
                             f"{os.environ.get('MUJOCO_GL', '(unset)')} ({detail}); try "
-                            "MUJOCO_GL=egl or MUJOCO_GL=osmesa (needs libOSMesa)") from None
+                            "MUJOCO_GL=osmesa (needs libOSMesa) or MUJOCO_GL=egl") from None
 
 
 class ScanCamera:
