@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import logging
 import sys
 from collections.abc import Callable, Sequence
@@ -50,42 +51,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+RUNNERS: dict[str, tuple[str, str]] = {
+    "pack": ("sdfpack.pack", "run_pack"),
+    "record": ("sdfpack.record", "run_record"),
+    "objects": ("sdfpack.objects_cli", "run_objects"),
+    "rehearse": ("sdfpack.rehearse", "run_rehearse"),
+    "calibrate": ("sdfpack.calibrate_cli", "run_calibrate"),
+    "serve": ("sdfpack.serve", "run_serve"),
+    "view": ("web.view", "run_view"),
+    "bench": ("sdfpack.bench", "run_bench"),
+}
+"""The module and function that run each sub-command (imported on demand: a command loads
+only what it needs)."""
+
+
 def _dispatch(args: argparse.Namespace, console: Console) -> int:
     """Runs the sub-command ``args.command``; returns its exit status."""
-    if args.command == "pack":
-        from sdfpack.pack import run_pack
-
-        return run_pack(args, console)
-    if args.command == "record":
-        from sdfpack.record import run_record
-
-        return run_record(args, console)
-    if args.command == "objects":
-        from sdfpack.objects_cli import run_objects
-
-        return run_objects(args, console)
-    if args.command == "rehearse":
-        from sdfpack.rehearse import run_rehearse
-
-        return run_rehearse(args, console)
-    if args.command == "calibrate":
-        from sdfpack.calibrate_cli import run_calibrate
-
-        return run_calibrate(args, console)
-    if args.command == "serve":
-        from sdfpack.serve import run_serve
-
-        return run_serve(args, console)
     if args.command == "view":
         from sdfpack.hosts import check_host
-        from web.view import run_view
 
         check_host(args.host, args.allow_remote, console, "see the run")
-
-        return run_view(args, console)
-    from sdfpack.bench import run_bench
-
-    return run_bench(args)
+    module, name = RUNNERS[args.command]
+    return getattr(importlib.import_module(module), name)(args, console)
 
 
 def _has(name: str) -> Callable[[Path], bool]:

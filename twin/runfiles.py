@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from planner.container import ContainerSpec
-from twin.npzfile import NUMERIC_KINDS, ArraySpec, NpzProblem, check_array, read_npz
+from planner.npzfile import NUMERIC_KINDS, ArraySpec, NpzProblem, check_array, read_npz
 from twin.runschema import MetricsRecord, RunRecord
 
 RUN_FORMAT = "sdfpack-run"
