@@ -31,7 +31,7 @@ from twin.physics import PARKING_Z
 from twin.video import VideoError, VideoOptions
 
 SHADOW_HALF_WIDTH = 1.5  # [m] half width of the key light's shadow map (arm reach + tables)
-SHADOW_SIZE = 1024  # [px] shadow map side: 2.9 mm per texel over 3 m
+SHADOW_SIZE = 768  # [px] shadow map side: 3.9 mm per texel over 3 m
 DEPTH_RANGE = 5000.0  # [m] camera far distance, also the depth range of the shadow map
 MULTISAMPLES = 4  # offscreen MSAA samples with antialias (llvmpipe: 2 costs as much as 4)
 HIDDEN_GROUP = 5  # geom group the renderer does not draw (parked bodies)
