@@ -33,7 +33,7 @@ import yaml
 from hypothesis import strategies as st
 from rich.console import Console
 from test_realcell_inputs import plane, write_bag, write_job
-from test_runfiles_fuzz import _both, array_damage, byte_damage, json_damage
+from test_runfiles_fuzz import _both, array_damage, byte_damage, json_damage, non_finite
 
 from objectlib.cache import ObjectCache
 from objectlib.layouts import discover
@@ -315,10 +315,8 @@ def _documents_property(formats: dict[str, Format], name: str, draw: st.DataObje
     except (ValueError, OverflowError):  # YAML cannot write every value JSON decodes to
         return
     was_refused = refused(fmt, data)
-    text = data.decode()
     if name not in ("record", "job.yaml", "camera_info.json", "manifest.json"):
-        assert was_refused or ("NaN" not in text and "Infinity" not in text), \
-            "NaN was accepted"
+        assert was_refused or not non_finite(damaged), "NaN was accepted"
 
 
 test_damaged_documents, test_damaged_documents_slow = _both(_documents_property,

@@ -266,20 +266,20 @@ def json_damage(draw: st.DrawFn, document: Any) -> Any:
     return document
 
 
-def _non_finite(value: Any) -> bool:
+def non_finite(value: Any) -> bool:
     """Whether a JSON document holds a NaN or infinite number (not a string spelling one)."""
     if isinstance(value, float):
         return not math.isfinite(value)
     children = value.values() if isinstance(value, dict) else \
         value if isinstance(value, list) else ()
-    return any(_non_finite(child) for child in children)
+    return any(non_finite(child) for child in children)
 
 
 def _json_property(real: RealRun, name: str, draw: st.DataObject) -> None:
     damaged = draw.draw(json_damage(json.loads(real.sources[name].data)))
     text = json.dumps(damaged)  # NaN and Infinity become their (non-JSON) tokens
     refused = _refused_or_loaded(real, name, text.encode())
-    assert refused or not _non_finite(damaged), "NaN was accepted"
+    assert refused or not non_finite(damaged), "NaN was accepted"
 
 
 json_formats = pytest.mark.parametrize("name", ["run.json", "metrics.json"])
