@@ -107,7 +107,7 @@ def test_an_ik_failure_sets_the_placement_aside_and_the_episode_goes_on(
     whole(out)
 
 
-@pytest.mark.parametrize("backend", ["bogus", "glx"])
+@pytest.mark.parametrize("backend", ["bogus", pytest.param("glx", marks=pytest.mark.slow)])
 def test_a_renderer_that_cannot_start_is_one_line_and_writes_nothing(
         physics_run: Path, tmp_path: Path, backend: str) -> None:
     env = {"MUJOCO_GL": backend, "DISPLAY": "", "WAYLAND_DISPLAY": ""}
