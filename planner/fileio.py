@@ -58,6 +58,19 @@ def _mb(size: int) -> str:
     return f"{size / 1e6:.1f} MB" if size >= 100_000 else f"{size} bytes"
 
 
+def file_mode() -> int:
+    """The permission bits a newly created file gets here (``0o666`` less the umask, read
+    from ``/proc`` without changing it; 0o644 where that cannot be read). Temporary files
+    start private (0o600), so a writer sets these before renaming one into place."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0o644
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None],
                  size: int | None = None) -> None:
     """Writes a file through a temporary file in the same folder, then renames it.
@@ -84,6 +97,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None],
             handle.flush()
             _injected_fault(path)
             os.fsync(handle.fileno())
+        os.chmod(tmp, file_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -144,6 +158,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, file_mode())
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)

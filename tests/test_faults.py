@@ -19,7 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.fileio import WRITE_FAULT_ENV, atomic_write, remove_stale_temporaries
+from planner.fileio import (
+    WRITE_FAULT_ENV,
+    atomic_path,
+    atomic_write,
+    atomic_write_bytes,
+    remove_stale_temporaries,
+)
 from sdfpack.cli import main
 from twin.physics import TWIN_FAULT_ENV
 from twin.runlog import read_run
@@ -161,6 +167,20 @@ def test_the_atomic_writer_checks_free_space_before_writing(tmp_path: Path) -> N
                                                                                 "big.bin")
     assert "MB to write" in caught.value.strerror and "free" in caught.value.strerror
     assert written == [] and list(tmp_path.iterdir()) == []
+
+
+def test_atomic_outputs_get_the_permissions_of_a_plainly_created_file(tmp_path: Path) -> None:
+    """Temporary files start private (0o600); what the writers rename into place is readable
+    as any new file here (the umask's mode), not left private."""
+    plain = tmp_path / "plain.txt"
+    plain.write_bytes(b"x")
+    expected = plain.stat().st_mode & 0o777
+    atomic_write_bytes(tmp_path / "written.json", b"{}")
+    with atomic_path(tmp_path / "video.mp4") as tmp:
+        tmp.write_bytes(b"frames")
+    for name in ("written.json", "video.mp4"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == expected, name
+    assert expected != 0o600  # the umask here is not 077, so the check can fail
 
 
 def test_temporaries_of_killed_writers_are_removed_and_live_ones_kept(tmp_path: Path) -> None:
