@@ -12,7 +12,7 @@ from pathlib import Path
 import imageio
 import numpy as np
 import pytest
-import trimesh
+from meshfolders import box_folder
 from rich.console import Console
 
 from planner.metrics import PackingMetrics
@@ -45,10 +45,7 @@ def _run(*argv: str) -> tuple[int, str]:
 @pytest.fixture(scope="module")
 def boxes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A folder of four box meshes (fast to rasterise, independent of the catalogue)."""
-    folder = tmp_path_factory.mktemp("boxes")
-    for name, size in BOXES.items():
-        trimesh.creation.box(extents=size).export(folder / f"{name}.obj")
-    return folder
+    return box_folder(tmp_path_factory.mktemp("boxes"), BOXES)
 
 
 def _tiny(boxes: Path, out: Path, workers: int, *extra: str) -> list[str]:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import trimesh
+from meshfolders import box_folder
 from rich.console import Console
 
 from sdfpack.bench import run_bench
@@ -34,10 +34,7 @@ TWIN_TIMING = {"time_plan", "time_scan", "time_settle", "time_rehearse", "time_o
 
 @pytest.fixture(scope="module")
 def boxes(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("twin-boxes")
-    for name, size in BOXES.items():
-        trimesh.creation.box(extents=size).export(folder / f"{name}.obj")
-    return folder
+    return box_folder(tmp_path_factory.mktemp("twin-boxes"), BOXES)
 
 
 def _argv(boxes: Path, out: Path, *extra: str, mode: str = "physics") -> list[str]:

@@ -9,7 +9,7 @@ import logging
 from pathlib import Path
 
 import pytest
-import trimesh
+from meshfolders import box_folder
 
 from sdfpack.bench_tasks import FAULT_ENV
 from sdfpack.cli import main
@@ -21,10 +21,7 @@ CONTAINER = "0.16x0.16x0.12"
 
 @pytest.fixture(scope="module")
 def boxes(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("log-boxes")
-    for name, size in BOXES.items():
-        trimesh.creation.box(extents=size).export(folder / f"{name}.obj")
-    return folder
+    return box_folder(tmp_path_factory.mktemp("log-boxes"), BOXES)
 
 
 @pytest.fixture(autouse=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 import pytest
-import trimesh
+from meshfolders import box_folder
 from test_realcell_inputs import plane, write_bag, write_job
 
 from sdfpack.cli import main
@@ -23,10 +23,7 @@ CONTAINER = "0.16x0.16x0.12"
 
 @pytest.fixture(scope="module")
 def boxes(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("cli-boxes")
-    for name, size in BOXES.items():
-        trimesh.creation.box(extents=size).export(folder / f"{name}.obj")
-    return folder
+    return box_folder(tmp_path_factory.mktemp("cli-boxes"), BOXES)
 
 
 @pytest.fixture(autouse=True)
