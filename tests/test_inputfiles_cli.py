@@ -80,11 +80,16 @@ def test_damaged_sequence_files(boxes: Path, tmp_path: Path, capsys: pytest.Capt
     assert not out.exists()
 
 
-def test_a_truncated_manifest(boxes: Path, tmp_path: Path,
-                              capsys: pytest.CaptureFixture) -> None:
+@pytest.mark.parametrize("text", [
+    '[{"name": "cube", "file": "cube.obj", "mass": 1',  # truncated
+    '[{"name": "cube", "file": "cube.obj", "scale": Infinity}]',  # no JSON number
+    '[{"name": "cube", "file": "cube.obj", "scale": 1e999}]',  # overflows a float
+], ids=["truncated", "infinity", "overflow"])
+def test_a_manifest_that_is_not_json(text: str, boxes: Path, tmp_path: Path,
+                                     capsys: pytest.CaptureFixture) -> None:
     folder = tmp_path / "objects"
     shutil.copytree(boxes, folder)
-    (folder / "manifest.json").write_text('[{"name": "cube", "file": "cube.obj", "mass": 1')
+    (folder / "manifest.json").write_text(text)
     cache = tmp_path / "cache"
     err = refused(capsys, ["objects", "import", str(folder), "--cache", str(cache),
                            "--no-hulls"], folder / "manifest.json")

@@ -78,8 +78,11 @@ def test_random_broken_meshes_are_skipped_with_reasons(texts: list[str], raw: by
         _check(folder, Path(tmp) / "cache", names)
 
 
+# JSON has no NaN or Infinity: a manifest holding one is not JSON, a whole-document problem
+# (tests/test_inputfiles_fuzz.py), so the documents drawn here hold finite numbers only.
 _json = st.recursive(
-    st.one_of(st.none(), st.booleans(), st.integers(-5, 5), st.floats(allow_nan=False),
+    st.one_of(st.none(), st.booleans(), st.integers(-5, 5),
+              st.floats(allow_nan=False, allow_infinity=False),
               st.text(max_size=8)),
     lambda inner: st.one_of(st.lists(inner, max_size=4),
                             st.dictionaries(st.text(max_size=6), inner, max_size=3)),
