@@ -1,5 +1,5 @@
-"""Fault injection with the real simulator, renderer and file system: a physics blow-up, an
-IK failure, a renderer that cannot start and a full disk. Each fault ends as that step's
+"""Fault injection with the real simulator, renderer and file system: a physics blow-up
+(settling, or while the arm carries the object), an IK failure, a renderer that cannot start and a full disk. Each fault ends as that step's
 recorded failure or as a one-line error with exit status 2 and only whole files, and a rerun
 (``--resume`` where it applies) gives the same run as one without the fault.
 
@@ -110,6 +110,26 @@ def test_an_ik_failure_sets_the_placement_aside_and_the_episode_goes_on(
     monkeypatch.delenv(TWIN_FAULT_ENV)
     assert main(pack(out, mode="robot", length=3)) == 0
     assert [s["success"] for s in read_run(out).steps] == [True, True, True]
+    whole(out)
+
+
+def test_a_blow_up_while_the_arm_carries_the_object_puts_the_scene_back(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "arm"
+    monkeypatch.setenv(TWIN_FAULT_ENV, "armblowup:1")
+    assert main(pack(out, mode="robot", length=2)) == 0
+    data = read_run(out)
+    failed = data.steps[1]["execution"]
+    assert data.steps[0]["success"] and not data.steps[1]["success"]
+    assert "diverged" in failed["error"] and "put back" in failed["error"]
+    before, after = (data.step_arrays(1)[k] for k in ("heightmap_before", "heightmap_after"))
+    np.testing.assert_allclose(after, before, atol=2e-3)  # the first object stays where it was
+    assert np.isfinite(data.trajectory().qpos).all()  # no frame of the diverged motion
+    whole(out)
+
+    monkeypatch.delenv(TWIN_FAULT_ENV)
+    assert main(pack(out, mode="robot", length=2)) == 0
+    assert [s["success"] for s in read_run(out).steps] == [True, True]
     whole(out)
 
 

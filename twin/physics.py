@@ -42,7 +42,9 @@ PARKING_PITCH = 0.6  # [m] spacing of parking spots
 TWIN_FAULT_ENV = "SDFPACK_TWIN_FAULT"
 """Fault injection for the tests of the twin's failure handling: ``KIND:N`` with KIND
 ``blowup`` (a NaN velocity is put into the placed object as its settling starts, so MuJoCo's
-state diverges) or ``unreachable`` (robot mode: the IK reaches no release pose), at the N-th
+state diverges), ``armblowup`` (robot mode: a NaN velocity is put into the arm as it sets off
+with the object, so the state diverges during the arm's motion) or ``unreachable`` (robot
+mode: the IK reaches no release pose), at the N-th
 placement (from 0) an executor executes. Read once when the executor is built; off when
 unset."""
 
@@ -53,8 +55,9 @@ def _twin_fault() -> tuple[str, int] | None:
     if not spec:
         return None
     kind, _, at = spec.partition(":")
-    if kind not in ("blowup", "unreachable") or not at.isdigit():
-        raise PlannerError(f"{TWIN_FAULT_ENV}='{spec}' is not blowup:N or unreachable:N")
+    if kind not in ("blowup", "armblowup", "unreachable") or not at.isdigit():
+        raise PlannerError(
+            f"{TWIN_FAULT_ENV}='{spec}' is not blowup:N, armblowup:N or unreachable:N")
     return kind, int(at)
 
 

@@ -37,6 +37,8 @@ from twin.picking import Picking
 from twin.placing import Placing
 from twin.rehearsal import RehearsalParams, candidate_pool
 from twin.robot_params import RobotParams
+from twin.settle import clear_warnings
+from twin.settling import unstable_reason
 from twin.suction import Suction, SuctionError, add_suction_welds
 from twin.tool_room import tool_has_room
 
@@ -153,9 +155,12 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
         first = rehearsal.get("candidate_rank", 0)
         info: dict = {"body": body, "unreachable": 0, **rehearsal}
         self._arm_wall_contacts, self._max_load = 0, 0.0
+        clear_warnings(self.data)  # count only the warnings of this placement's motion
         try:
             self._pick(index)
         except (UnreachableError, SuctionError) as exc:
+            if self._motion_diverged():
+                return self._diverged(index, info, saved, frames, proposal)
             return self._fail(index, info, f"pick failed: {exc}",
                               dropped=self.suction.lost is not None)
         order = [first] + [rank for rank in range(len(ranked)) if rank != first]
@@ -170,17 +175,23 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
                 info["unreachable"] += 1
                 continue
             except SuctionError as exc:
+                if self._motion_diverged():
+                    return self._diverged(index, info, saved, frames, proposal)
                 return self._fail(index, info, f"dropped in transit: {exc}", dropped=True)
             info["candidate_rank"] = rank
             info["executed"] = pose.to_dict()
             info.update(self._preparation_record(pose))
             break
         else:
+            if self._motion_diverged():
+                return self._diverged(index, info, saved, frames, proposal)
             return self._fail(index, info, "no candidate reachable")
         info["max_cup_load"] = self._max_load
         self.suction.release(self.data)
         self.arm.hold(0.1)
         self._retreat()
+        if self._motion_diverged():
+            return self._diverged(index, info, saved, frames, proposal)
         self._moving = index
         if self._fault_now == "blowup":
             self.data.qvel[self._vadr(index):self._vadr(index) + 6] = np.nan
@@ -197,6 +208,13 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
         info["arm_wall_contacts"] = self._arm_wall_contacts
         scan = self._scan(proposal, shape, pose if success else None)
         return ExecutionOutcome(heightmap=scan, success=success, info=info)
+
+    def _motion_diverged(self) -> bool:
+        """Whether the arm's motion since the pick began left the simulation untrustworthy
+        (a non-finite state, or a bad qpos/qvel/qacc warning: MuJoCo then resets the whole
+        scene); ``instability`` says why."""
+        self.instability = unstable_reason(self.model, self.data, 0.0, math.inf)
+        return self.instability is not None
 
     def _diverged(self, index: int, info: dict, saved: np.ndarray, frames: int,
                   proposal: Proposal) -> ExecutionOutcome:
@@ -279,6 +297,9 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
     def _place(self, index: int, placement: Placement) -> None:
         """Moves the held object to ``placement`` (raises UnreachableError before moving)."""
         path = self._solve_place(index, placement)
+        if self._fault_now == "armblowup":
+            arm = np.isin(self.model.jnt_qposadr, self.arm.qpos_adr)
+            self.data.qvel[self.model.jnt_dofadr[arm]] = np.nan
         # Straight lines at safe heights: a joint-space move could sag into the walls.
         lifted = self.data.site(Cell.TOOL_SITE).xpos
         yaw = self.cell.world_yaw(placement.yaw)

@@ -64,6 +64,13 @@ class SettleResult:
     max_speed: float
 
 
+def clear_warnings(data: mujoco.MjData) -> None:
+    """Zeroes MuJoCo's warning counters in ``data``, so that :func:`check_warnings` reports
+    only what happens from now on."""
+    for warning in data.warning:
+        warning.number = 0
+
+
 def check_warnings(model: mujoco.MjModel, data: mujoco.MjData) -> list[str]:
     """Messages for every MuJoCo warning raised so far in ``data``.
 

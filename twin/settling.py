@@ -19,7 +19,7 @@ from planner.placement import Placement
 from twin.cell import Cell
 from twin.realisation import Realisation, measure_realisation
 from twin.rehearsal import RehearsalParams
-from twin.settle import check_warnings
+from twin.settle import check_warnings, clear_warnings
 from twin.symmetry import RevolutionAxis
 
 
@@ -125,8 +125,7 @@ class Settling:
         ``instability`` then says why (None after a stable settle)."""
         p, dt = self.params, self.model.opt.timestep
         max_time = p.max_time if max_time is None else max_time
-        for i in range(len(self.data.warning)):  # count only this placement's warnings
-            self.data.warning[i].number = 0
+        clear_warnings(self.data)  # count only this settle's warnings
         rest, elapsed = 0.0, 0.0
         self.instability = None
         while elapsed < max_time:
