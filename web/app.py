@@ -10,10 +10,20 @@ thread polls ``run.json`` and takes the steps whose step file reads back whole, 
 whose record or arrays are still being written is never shown (the run writer writes the
 arrays first, then the record, each atomically; a half-written ``run.json`` is skipped until
 it is complete).
+
+A run directory damaged while it is viewed keeps the viewer serving what it last read whole,
+with a notice under the status line: the directory deleted, ``run.json`` missing or still
+unreadable after :data:`UNREADABLE_AFTER` seconds, the run cut short, a step file missing
+or damaged (its arrays stay on screen if they were read before). The notice goes once the
+directory is whole again, and the run is followed from there.
+
+Each browser's state (the view its camera last reported, which the 3D labels are laid out
+for) is kept only while it is connected.
 """
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections import OrderedDict
@@ -24,7 +34,7 @@ import viser
 
 from twin.runlog import RunData, RunDirError, read_run
 from web.labels import Camera, place_labels
-from web.live import complete_steps, watch
+from web.live import Stamp, complete_steps, file_stamp, run_stamp, watch
 from web.panels import (
     TOTAL,
     BufferPanel,
@@ -40,6 +50,9 @@ from web.scene import COMPARE_GAP, RunScene, frame_camera
 from web.scoremap import ScoreMapWindow
 
 LABEL_INTERVAL = 0.25  # [s] between two label layouts while a browser's camera moves
+UNREADABLE_AFTER = 2.0
+"""[s] a ``run.json`` stays unreadable before it is reported (a writer that does not write
+atomically leaves it half-written for a moment)."""
 
 
 class ReplayApp:
@@ -67,6 +80,9 @@ class ReplayApp:
         self._checked = 0  # steps whose step files were found whole
         self._pending = False  # run.json lists a step whose file is not whole yet
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+        self._stamps: dict[int, Stamp] = {}  # step files as they were when found whole
+        self._damaged: dict[int, str] = {}  # listed steps whose files do not read: why
+        self._unreadable_since: float | None = None  # time.monotonic(): run.json unreadable
         self.run = self._complete(read_run(self.run_dir))
         self.compare_dir = Path(compare) if compare is not None else None
         self.compare = read_run(self.compare_dir) if self.compare_dir is not None else None
@@ -84,6 +100,8 @@ class ReplayApp:
         self._laid_out = 0.0  # time.monotonic() of the last label layout
         self._label_timer: threading.Timer | None = None
         self.score_window: ScoreMapWindow | None = None
+        self._clients_lock = threading.Lock()
+        self._views: dict[int, Camera | None] = {}  # client id -> the view it last reported
 
     def start(self) -> ReplayApp:
         """Starts the server, draws the scene and shows the last step."""
@@ -121,6 +139,7 @@ class ReplayApp:
         placed = [i for i, s in enumerate(self.run.steps) if s.get("placement")]
         self.select_step(placed[-1] if placed else max(len(self.run.steps) - 1, 0))
         server.on_client_connect(self._connected)
+        server.on_client_disconnect(self._disconnected)
         self._player = threading.Thread(target=self._play_loop, daemon=True)
         self._player.start()
         if self.watch_interval is not None:
@@ -156,6 +175,17 @@ class ReplayApp:
     def url(self) -> str:
         """Address of the viewer page."""
         return f"http://{self.host}:{self.port}"
+
+    @property
+    def clients(self) -> list[int]:
+        """Ids of the browsers connected now whose state the viewer keeps."""
+        with self._clients_lock:
+            return sorted(self._views)
+
+    @property
+    def watching(self) -> bool:
+        """Whether the watch thread is following the run directory."""
+        return self._watcher is not None and self._watcher.is_alive()
 
     def select_step(self, index: int) -> None:
         """Shows step ``index`` (clamped) in every view."""
@@ -200,7 +230,10 @@ class ReplayApp:
     def _redraw(self, tsdf: bool = True) -> None:
         """Redraws the TSDF views or the score maps of the selected step."""
         assert self.server is not None
-        arrays = self._arrays(self.selected_step)
+        try:
+            arrays = self._arrays(self.selected_step)
+        except RunDirError:  # a damaged step (its notice is shown): its records only
+            arrays = {}
         with self.server.atomic():
             if tsdf:
                 self._render_tsdf(arrays)
@@ -211,9 +244,19 @@ class ReplayApp:
 
     def _complete(self, run: RunData) -> RunData:
         """``run`` with only its whole steps (:func:`web.live.complete_steps`)."""
-        if len(run.steps) < self._checked:  # the run was started again
+        before = self._checked
+        if len(run.steps) < before:  # the run was started again, or cut short
             self._cache.clear()
+            self._stamps.clear()
+            self._damaged.clear()
+            if hasattr(self, "timeline"):  # said until the run changes again
+                self.timeline.set_notice("cut", f"**run cut short or started again:** "
+                                         f"run.json lists {len(run.steps)} steps, it listed "
+                                         f"{before}")
+            before = 0
         run, self._checked, self._pending = complete_steps(run, self._checked)
+        for i in range(before, self._checked):
+            self._stamps[i] = file_stamp(run.step_file(i))
         return run
 
     def refresh(self, quiet: bool = False) -> bool:
@@ -226,15 +269,27 @@ class ReplayApp:
         """
         with self._lock:
             try:
-                run = self._complete(read_run(self.run_dir))
+                read = read_run(self.run_dir)
             except (RunDirError, OSError, ValueError) as exc:
+                now = time.monotonic()
+                if self._unreadable_since is None:
+                    self._unreadable_since = now
                 if not quiet:
-                    self.timeline.status.content = f"**refresh failed:** {exc}"
+                    self.timeline.set_notice("run", f"**refresh failed:** {exc}")
                 else:
-                    self._pending = True
+                    self._pending = True  # look again at the next watch
+                    if now - self._unreadable_since >= UNREADABLE_AFTER:
+                        self.timeline.set_notice(
+                            "run", f"**cannot read the run** (showing what was read last): "
+                                   f"{exc}")
                 return False
+            self._unreadable_since = None
+            self.timeline.set_notice("run", None)
+            run = self._complete(read)
             if quiet and run.run == self.run.run and run.metrics == self.run.metrics:
                 return False
+            if len(run.steps) >= len(self.run.steps):
+                self.timeline.set_notice("cut", None)
             at_end = self.selected_step >= len(self.run.steps) - 1
             self.run = run
             self.scene.sync(run)
@@ -250,15 +305,76 @@ class ReplayApp:
             return True
 
     def _watch_loop(self) -> None:
-        """Refreshes when ``run.json`` changes (or a listed step file was not whole yet)."""
+        """Looks at the run directory when ``run.json`` or a listed step file changes, goes
+        or comes back (or a listed step file was not whole yet); never raises."""
         def changed() -> None:
             try:
-                self.refresh(quiet=True)
-            except Exception as exc:  # keep watching whatever one refresh met
-                self.timeline.status.content = f"**refresh failed:** {exc}"
+                self._look()
+            except Exception as exc:  # keep watching whatever one look met
+                with contextlib.suppress(Exception):  # a server stopping: nobody to tell
+                    self.timeline.set_notice("run", f"**refresh failed:** {exc}")
 
-        watch(self.run_dir / "run.json", self.watch_interval or 0.5, self._stop,
-              lambda: self._pending, changed)
+        def stamp() -> object:
+            try:
+                return run_stamp(self.run)
+            except Exception:  # a record one cannot count steps of: look at it again
+                return None
+
+        watch(stamp, self.watch_interval or 0.5, self._stop, lambda: self._pending, changed)
+
+    def _look(self) -> None:
+        """One look of the watch thread: tells a deleted run directory or ``run.json``
+        apart, looks at the step files that changed, then refreshes."""
+        with self._lock:
+            run_file = self.run_dir / "run.json"
+            if not self.run_dir.is_dir():
+                self.timeline.set_notice(
+                    "run", f"**run directory deleted:** `{self.run_dir}` — showing the steps "
+                           f"read before until it is back")
+                return
+            if not run_file.is_file():
+                self.timeline.set_notice(
+                    "run", f"**run.json is missing:** `{run_file}` — showing the steps read "
+                           f"before")
+                return
+            self._check_step_files()
+            self.refresh(quiet=True)
+            self._show_damage()
+
+    def _check_step_files(self) -> None:
+        """Reads again the listed step files that changed since they were found whole: a
+        damaged one is reported (its arrays stay in the cache if they were read), a whole
+        one with new contents replaces what was read before."""
+        steps = len(self.run.steps)
+        for i in [i for i in self._damaged if i >= steps]:
+            del self._damaged[i]
+        for i in range(steps):
+            stamp = file_stamp(self.run.step_file(i))
+            if stamp == self._stamps.get(i):
+                continue
+            self._stamps[i] = stamp
+            try:
+                self.run.step_arrays(i)
+            except RunDirError as exc:
+                self._damaged[i] = str(exc)
+                continue
+            self._cache.pop(i, None)
+            self._damaged.pop(i, None)
+            if i == self.selected_step:
+                self._rendered = False  # new contents, or whole again: draw the step again
+                self.select_step(i)
+
+    def _show_damage(self) -> None:
+        """The notice of the listed steps whose files do not read (the selected one first)."""
+        if not self._damaged:
+            self.timeline.set_notice("steps", None)
+            return
+        first = self.selected_step if self.selected_step in self._damaged \
+            else min(self._damaged)
+        more = len(self._damaged) - 1
+        self.timeline.set_notice(
+            "steps", f"**step {first} is damaged:** {self._damaged[first]}"
+                     + (f" (and {more} more step{'s' * (more > 1)})" if more else ""))
 
     def open_score_map(self) -> None:
         """Opens the selected step's score map large (or redraws the open window)."""
@@ -281,14 +397,29 @@ class ReplayApp:
         if self.score_window is not None:
             self.score_window.show(step, arrays, self.term, self.run.run["container"])
 
-    def _connected(self, client: viser.ClientHandle) -> None:
-        """A browser connected: lay the labels out for its camera whenever it moves."""
+    async def _connected(self, client: viser.ClientHandle) -> None:
+        """A browser connected: lay the labels out for its camera whenever it moves.
+
+        Async, as is ``_disconnected``: both run on viser's event loop in the order they
+        happen, so a browser that leaves at once is not registered after it left."""
+        with self._clients_lock:
+            self._views[client.client_id] = None
         client.camera.on_update(self._camera_moved)
+
+    async def _disconnected(self, client: viser.ClientHandle) -> None:
+        """A browser left: forget its state (its camera callbacks go with its handle)."""
+        with self._clients_lock:
+            self._views.pop(client.client_id, None)
 
     def _camera_moved(self, camera: viser.CameraHandle) -> None:
         """A browser's camera moved: lays the labels out for it, at most every
         :data:`LABEL_INTERVAL` seconds (a timer takes the last move)."""
         view = Camera.of(camera)
+        with self._clients_lock:
+            client = camera.client.client_id
+            if client not in self._views:
+                return  # a move that arrives after its browser left
+            self._views[client] = view
         with self._lock:
             if self.camera is not None and view.close_to(self.camera):
                 return
@@ -322,6 +453,7 @@ class ReplayApp:
         if not 0 <= index < len(self.run.steps):
             return {}
         arrays = self.run.step_arrays(index)
+        self._damaged.pop(index, None)
         self._cache[index] = arrays
         while len(self._cache) > 4:
             self._cache.popitem(last=False)
@@ -335,9 +467,11 @@ class ReplayApp:
     def _render_step(self, index: int) -> None:
         try:
             arrays = self._arrays(index)
-        except RunDirError as exc:
-            self.timeline.status.content = f"**error:** {exc}"
-            arrays = {}
+        except RunDirError as exc:  # the step's records are drawn; its arrays are not there
+            self._damaged[index] = str(exc)
+            self._stamps[index] = file_stamp(self.run.step_file(index))  # looked at again
+            arrays = {}                                                  # once it changes
+        self._show_damage()
         step = self.run.steps[index] if self.run.steps else {}
         assert self.server is not None
         with self.server.atomic():
@@ -369,6 +503,7 @@ class ReplayApp:
 
     def _set_playing(self, playing: bool) -> None:
         self.playing = playing
+        self.timeline.set_notice("play", None)
         if playing and self.selected_step >= len(self.run.steps) - 1:
             self.select_step(0)
 
@@ -376,8 +511,14 @@ class ReplayApp:
         while not self._stop.wait(self.play_interval):
             if not self.playing:
                 continue
-            if self.selected_step >= len(self.run.steps) - 1:
+            try:
+                if self.selected_step >= len(self.run.steps) - 1:
+                    self.playing = False
+                    self.timeline.set_playing(False)
+                    continue
+                self.select_step(self.selected_step + 1)
+            except Exception as exc:  # keep the thread; stop playing and say why
                 self.playing = False
-                self.timeline.set_playing(False)
-                continue
-            self.select_step(self.selected_step + 1)
+                with contextlib.suppress(Exception):  # a server stopping: nobody to tell
+                    self.timeline.set_playing(False)
+                    self.timeline.set_notice("play", f"**playing stopped:** {exc}")

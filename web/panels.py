@@ -22,7 +22,8 @@ TOTAL = "total"
 
 
 class TimelinePanel:
-    """Step slider, play/pause, refresh and the run's status line."""
+    """Step slider, play/pause, refresh and the run's status line, with any notices (a run
+    directory deleted, a damaged file) on lines of their own below it."""
 
     def __init__(self, gui: viser.GuiApi, steps: int, on_step: Callable[[int], None],
                  on_play: Callable[[bool], None], on_refresh: Callable[[], None]) -> None:
@@ -34,6 +35,8 @@ class TimelinePanel:
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.refresh = gui.add_button("Refresh run", icon=viser.Icon.REFRESH)
         self._playing = False
+        self._info = ""
+        self.notices: dict[str, str] = {}  # what is wrong, by source ("run", "steps", ...)
         self.slider.on_update(lambda _: on_step(int(self.slider.value)))
 
         def toggle(_: object) -> None:
@@ -57,7 +60,23 @@ class TimelinePanel:
             lines.append(f"**{run.path.name}** — {cfg.get('method', '?')}, "
                          f"{cfg.get('order', '?')} — {len(run.steps)} steps — status "
                          f"**{run.run.get('status', '?')}**")
-        self.status.content = "  \n".join(lines)
+        self._info = "  \n".join(lines)
+        self._show()
+
+    def set_notice(self, source: str, text: str | None) -> None:
+        """Shows ``text`` under the status line as the notice of ``source`` (replacing its
+        last one); None takes the notice of ``source`` away."""
+        if text is None:
+            self.notices.pop(source, None)
+        else:
+            self.notices[source] = text
+        self._show()
+
+    def _show(self) -> None:
+        lines = [self._info, *(f"⚠ {t}" for t in self.notices.values())]
+        content = "  \n".join(line for line in lines if line)
+        if self.status.content != content:  # unchanged: nothing sent to the browsers
+            self.status.content = content
 
     def set_steps(self, steps: int) -> None:
         """Resizes the slider after a refresh."""
