@@ -21,7 +21,6 @@ from rich.console import Console
 from planner.errors import PlannerError
 from planner.threads import limit_threads
 from sdfpack.commandlog import LOGGER, command_log
-from twin.runlog import RunDirError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
           else contextlib.nullcontext(logging.getLogger(LOGGER))) as log:
         try:
             code = _dispatch(args, console)
-        except (PlannerError, RunDirError) as exc:
+        except PlannerError as exc:
             log.error("error: %s", exc)
             print(f"sdfpack {args.command}: error: {exc}", file=sys.stderr)
             return 2

@@ -22,6 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from planner.container import ContainerSpec
+from planner.errors import InputFileError, PlannerError
 from planner.npzfile import NUMERIC_KINDS, ArraySpec, NpzProblem, check_array, read_npz
 from twin.runschema import MetricsRecord, RunRecord
 
@@ -40,12 +41,14 @@ MAX_SECONDS = 1e7
 """Largest trajectory time [s]."""
 
 
-class RunDirError(Exception):
+class RunDirError(PlannerError):
     """A run directory is missing, truncated, or of an unknown format."""
 
 
-class RunFileError(RunDirError):
-    """A file of a run directory is missing, damaged or malformed.
+class RunFileError(RunDirError, InputFileError):
+    """A file of a run directory is missing, damaged or malformed: an
+    :class:`~planner.errors.InputFileError` (one line that starts with the file's path) of
+    a run directory.
 
     Attributes:
         path: the file.
@@ -53,9 +56,7 @@ class RunFileError(RunDirError):
     """
 
     def __init__(self, path: str | os.PathLike, problem: str) -> None:
-        self.path = Path(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
+        InputFileError.__init__(self, Path(path), problem)
 
 
 @dataclass(frozen=True)
