@@ -18,12 +18,14 @@ from objectlib.quality import concatenate
 from planner.container import ContainerSpec
 from planner.meshgen import TriangleMesh, rotation_z
 from planner.rasterize import shape_from_mesh
+from planner.rests import UPRIGHT, Quaternion, quaternion_matrix, resting_poses
 from planner.shapes import DEFAULT_YAWS, ObjectShape
 
 
 def shape_from_hulls(hulls: Sequence[TriangleMesh], name: str, container: ContainerSpec,
                      com: np.ndarray, volume: float, yaws: Sequence[float] = DEFAULT_YAWS,
-                     metadata: dict | None = None, clearance: float = 0.0) -> ObjectShape:
+                     metadata: dict | None = None, clearance: float = 0.0,
+                     rests: Sequence[Quaternion] = (UPRIGHT,)) -> ObjectShape:
     """The planner shape of the union of ``hulls``, with the mesh's volume and COM.
 
     Args:
@@ -35,32 +37,38 @@ def shape_from_hulls(hulls: Sequence[TriangleMesh], name: str, container: Contai
         yaws: in-plane rotations [rad].
         metadata: copied into the shape.
         clearance: footprint slack [m] (see :func:`planner.rasterize.shape_from_mesh`).
+        rests: resting poses, the upright one first (see ``shape_from_mesh``).
 
     Raises:
         planner.errors.InvalidInputError: no hulls, or they enclose no volume.
         planner.errors.ObjectTooLargeError: the hulls fit the container at no yaw.
     """
     shape = shape_from_mesh(concatenate(hulls), name, container, yaws, metadata=metadata,
-                            clearance=clearance)
+                            clearance=clearance, rests=rests)
     centre = np.asarray(com, dtype=np.float64)
     orientations = []
     for o in shape.orientations:  # the shape's grid frame is the object frame turned, shifted
-        x, y = (rotation_z(o.yaw) @ centre)[:2] + np.asarray(o.origin[:2])
+        turned = rotation_z(o.yaw) @ quaternion_matrix(o.rest) @ centre
+        x, y = turned[:2] + np.asarray(o.origin[:2])
         orientations.append(replace(o, com_xy=(float(x), float(y))))
     return replace(shape, volume=float(volume), orientations=tuple(orientations))
 
 
 def object_shape(name: str, mesh: TriangleMesh, hulls: Sequence[TriangleMesh],
                  container: ContainerSpec, yaws: Sequence[float] = DEFAULT_YAWS,
-                 metadata: dict | None = None, clearance: float = 0.0) -> ObjectShape:
+                 metadata: dict | None = None, clearance: float = 0.0,
+                 rests: bool = False) -> ObjectShape:
     """The planner shape of an object: from its ``hulls``, or from ``mesh`` if it has none.
+    With ``rests`` it also gets the resting poses besides the upright one that ``mesh``
+    has (:func:`planner.rests.resting_poses`).
 
     Raises:
         planner.errors.InvalidInputError: unusable geometry.
         planner.errors.ObjectTooLargeError: the object fits the container at no yaw.
     """
+    poses = resting_poses(mesh, container.cell_z) if rests else (UPRIGHT,)
     if not hulls:
         return shape_from_mesh(mesh, name, container, yaws, metadata=metadata,
-                               clearance=clearance)
+                               clearance=clearance, rests=poses)
     return shape_from_hulls(hulls, name, container, mesh.centroid, mesh.volume, yaws,
-                            metadata, clearance)
+                            metadata, clearance, poses)

@@ -195,8 +195,9 @@ class ProcessedObject:
     warnings: tuple[str, ...] = ()
 
     def planner_shape(self, container: ContainerSpec, yaws: tuple[float, ...] = DEFAULT_YAWS,
-                      clearance: float = 0.0) -> ObjectShape:
-        """The planner shape for ``container``'s grid, ``yaws`` and footprint ``clearance``.
+                      clearance: float = 0.0, rests: bool = False) -> ObjectShape:
+        """The planner shape for ``container``'s grid, ``yaws`` and footprint ``clearance``;
+        with ``rests`` also in the resting poses besides the upright one.
 
         The stored shape if it matches, else one rasterised again from the collision hulls
         (from ``mesh`` if there are none), see :mod:`objectlib.hullshape`.
@@ -204,13 +205,15 @@ class ProcessedObject:
         from objectlib.hullshape import object_shape
 
         s = self.shape
-        if s is not None and clearance == 0.0 and abs(s.cell_xy - container.cell_xy) < 1e-12 \
+        if s is not None and clearance == 0.0 and not rests \
+                and abs(s.cell_xy - container.cell_xy) < 1e-12 \
                 and abs(s.cell_z - container.cell_z) < 1e-12 and \
                 [o.yaw for o in s.orientations] == [float(y) for y in yaws]:
             s.check_fits(container)
             return s
         meta = dict(s.metadata) if s is not None else {}
-        return object_shape(self.name, self.mesh, self.hulls, container, yaws, meta, clearance)
+        return object_shape(self.name, self.mesh, self.hulls, container, yaws, meta, clearance,
+                            rests)
 
 
 @dataclass(frozen=True)

@@ -285,16 +285,21 @@ HEURISTICS: dict[str, HeuristicFn] = {
     "first_fit": first_fit,
     "random": random_fit,
     **{name: sdf_ablation(name) for name in SDF_ABLATIONS},
+    "sdf_poses": sdf_min,
 }
 """Placement heuristics by name. Genetic-DBL (an order search) lives in planner.genetic."""
 
-NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance"})
+NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", "sdf_poses"})
+
+TURNING_METHODS = frozenset({"sdf_poses"})
+"""Methods that may also lay an object on its sides (its resting poses besides the upright
+one, :mod:`planner.rests`); the others plan with the upright pose only."""
 
 METHOD_LABELS: dict[str, str] = {
     "random": "Random", "first_fit": "First-Fit", "dblf": "DBLF", "mta": "MTA", "hm": "HM",
     "sdf": "SDF-Min", "genetic_dblf": "Genetic-DBL", "sdf_no_tsdf": "SDF-Min w/o TSDF",
     "sdf_no_tsdf_reg": "SDF-Min w/o TSDF & regularity",
-    "sdf_no_balance": "SDF-Min w/o size balancing",
+    "sdf_no_balance": "SDF-Min w/o size balancing", "sdf_poses": "SDF-Min + resting poses",
 }
 """Display names of the methods, in the order reports list them (the paper's tables)."""
 

@@ -20,7 +20,14 @@ from planner.feasibility import (
     feasibility_map,
     validate_heightmap,
 )
-from planner.heuristics import HEURISTICS, NEEDS_TSDF, ScoringContext, SdfWeights, get_heuristic
+from planner.heuristics import (
+    HEURISTICS,
+    NEEDS_TSDF,
+    TURNING_METHODS,
+    ScoringContext,
+    SdfWeights,
+    get_heuristic,
+)
 from planner.placement import Placement, make_placement, top_positions
 from planner.shapes import ObjectShape
 
@@ -148,6 +155,7 @@ class Packer:
         self.container = container
         self.config = config or PackerConfig()
         self._heuristic = get_heuristic(self.config.method)
+        self._turns = self.config.method in TURNING_METHODS
         self._rng = np.random.default_rng(self.config.seed)
         self._tsdf = None
         if self.config.method in NEEDS_TSDF:
@@ -231,6 +239,8 @@ class Packer:
         cfg = self.config
         found = False
         for yaw_index, oriented in enumerate(shape.orientations):
+            if not (oriented.upright or self._turns):
+                continue
             fmap = feasibility_map(heightmap, self.container, oriented, cfg.stability)
             if fmap is None:
                 continue

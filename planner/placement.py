@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.container import ContainerSpec
+from planner.rests import UPRIGHT, Quaternion, quaternion_matrix, quaternion_product
 from planner.shapes import ObjectShape
 
 
@@ -25,6 +26,8 @@ class Placement:
         z: height of the object's bottom above the container floor in [m].
         cost: the method's objective (lower is better).
         position: object frame origin in the container frame (x, y, z) in [m].
+        rest: the resting pose (w, x, y, z) the object is turned into before the yaw
+            (:mod:`planner.rests`); upright by default.
     """
 
     buffer_index: int
@@ -36,11 +39,19 @@ class Placement:
     z: float
     cost: float
     position: tuple[float, float, float]
+    rest: Quaternion = UPRIGHT
 
     @property
     def quaternion(self) -> tuple[float, float, float, float]:
-        """Orientation as a (w, x, y, z) quaternion: the yaw about the container's z axis."""
-        return (math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2))
+        """Orientation as a (w, x, y, z) quaternion: the resting pose, then the yaw about
+        the container's z axis."""
+        yaw = (math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2))
+        return yaw if self.rest == UPRIGHT else quaternion_product(yaw, self.rest)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """``float64[3, 3]`` orientation in the container frame (see :attr:`quaternion`)."""
+        return quaternion_matrix(self.quaternion)
 
     def to_dict(self) -> dict:
         """JSON-ready record."""
@@ -55,6 +66,7 @@ class Placement:
             "cost": self.cost,
             "position": list(self.position),
             "quaternion": list(self.quaternion),
+            **({} if self.rest == UPRIGHT else {"rest": list(self.rest)}),
         }
 
 
@@ -82,6 +94,7 @@ def make_placement(
         z=float(z),
         cost=float(cost),
         position=tuple(float(v) for v in position),
+        rest=oriented.rest,
     )
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh, rotation_z
+from planner.rests import UPRIGHT, Quaternion, quaternion_matrix
 from planner.shapes import DEFAULT_YAWS, ObjectShape, OrientedShape
 
 _MAX_PAIRS = 2_000_000
@@ -217,9 +218,10 @@ def cell_heights(vertices: np.ndarray, faces: np.ndarray, size: tuple[int, int],
 
 
 def _orient(mesh: TriangleMesh, yaw: float, container: ContainerSpec, supersample: int,
-            clearance: float = 0.0) -> OrientedShape:
-    """Rasterises the mesh rotated by ``yaw`` [rad] about z, ``clearance`` [m] of slack."""
-    cell, rot = container.cell_xy, rotation_z(yaw)
+            clearance: float = 0.0, rest: Quaternion = UPRIGHT) -> OrientedShape:
+    """Rasterises the mesh turned into resting pose ``rest`` and then by ``yaw`` [rad]
+    about z, ``clearance`` [m] of slack."""
+    cell, rot = container.cell_xy, rotation_z(yaw) @ quaternion_matrix(rest)
     v = mesh.vertices @ rot.T
     lo, ext = v.min(axis=0), v.max(axis=0) - v.min(axis=0)
     size = tuple(max(1, math.ceil((e + clearance) / cell - 1e-6)) for e in ext[:2])
@@ -239,12 +241,28 @@ def _orient(mesh: TriangleMesh, yaw: float, container: ContainerSpec, supersampl
         com_xy=(float(com[0]), float(com[1])),
         origin=(float(shift[0]), float(shift[1]), float(shift[2]) + 0.0),  # no -0.0
         voxel_count=int(np.maximum(layers, 1).sum()),
+        rest=tuple(float(q) for q in rest),
     )
+
+
+def _orientations(mesh: TriangleMesh, yaws: list[float], container: ContainerSpec,
+                  supersample: int, clearance: float,
+                  rests: Sequence[Quaternion]) -> tuple[OrientedShape, ...]:
+    """Every yaw of the upright pose, then every yaw of the other poses that fit."""
+    if not rests or tuple(rests[0]) != UPRIGHT:
+        raise InvalidInputError(f"resting poses must start with the upright one, got {rests!r}")
+    upright = [_orient(mesh, y, container, supersample, clearance) for y in yaws]
+    others = [_orient(mesh, y, container, supersample, clearance, tuple(rest))
+              for rest in rests[1:] for y in yaws]
+    fits = [o for o in others if o.height <= container.height + 1e-9
+            and o.footprint[0] <= container.nx and o.footprint[1] <= container.ny]
+    return (*upright, *fits)
 
 
 def shape_from_mesh(mesh: TriangleMesh, name: str, container: ContainerSpec,
                     yaws: Sequence[float] = DEFAULT_YAWS, supersample: int = 4,
-                    metadata: dict | None = None, *, clearance: float = 0.0) -> ObjectShape:
+                    metadata: dict | None = None, *, clearance: float = 0.0,
+                    rests: Sequence[Quaternion] = (UPRIGHT,)) -> ObjectShape:
     """Rasterises a closed mesh into the planner's object representation.
 
     A placement of orientation ``o`` at grid cell ``(ix, iy)`` with its bottom at height
@@ -261,6 +279,9 @@ def shape_from_mesh(mesh: TriangleMesh, name: str, container: ContainerSpec,
         clearance: extra footprint slack in [m]: the object keeps at least half of it from
             the edges of its footprint block, so planned neighbours and walls never touch it
             exactly (what a robot placing with millimetre errors needs).
+        rests: resting poses (:func:`planner.rests.resting_poses`), the upright one first;
+            the object gets every yaw in each pose that fits the container (the pose's
+            rotation comes before the yaw in the object pose).
 
     Raises:
         InvalidInputError: empty mesh, NaN vertices, no enclosed volume, bad arguments.
@@ -284,8 +305,7 @@ def shape_from_mesh(mesh: TriangleMesh, name: str, container: ContainerSpec,
         name=name,
         volume=mesh.volume,
         extents=(float(extents[0]), float(extents[1]), float(extents[2])),
-        orientations=tuple(_orient(mesh, y, container, supersample, clearance)
-                           for y in yaw_list),
+        orientations=_orientations(mesh, yaw_list, container, supersample, clearance, rests),
         cell_xy=container.cell_xy,
         cell_z=container.cell_z,
         metadata=dict(metadata or {}),

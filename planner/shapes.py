@@ -32,6 +32,8 @@ class OrientedShape:
         origin: position of the object's own frame origin in the footprint grid's frame
             (x, y, z above the bottom) in [m]; turns a placement into an object pose.
         voxel_count: number of z voxels the object fills at this yaw (paper's ``V_o``).
+        rest: the resting pose as a unit quaternion (w, x, y, z) turning the object's upright
+            frame before the yaw (:mod:`planner.rests`); the upright pose by default.
     """
 
     yaw: float
@@ -41,6 +43,13 @@ class OrientedShape:
     com_xy: tuple[float, float]
     origin: tuple[float, float, float]
     voxel_count: int
+    rest: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+    @property
+    def upright(self) -> bool:
+        """Whether this is the object's upright pose (every method plans with those; the
+        others only methods that turn objects onto their sides)."""
+        return self.rest == (1.0, 0.0, 0.0, 0.0)
 
     @property
     def mask(self) -> np.ndarray:
@@ -61,7 +70,8 @@ class ObjectShape:
         name: unique object name (refers to the object set it came from).
         volume: true volume in [m^3].
         extents: upright axis-aligned size (x, y, z) at yaw 0 in [m].
-        orientations: one :class:`OrientedShape` per yaw.
+        orientations: one :class:`OrientedShape` per yaw of the upright pose, then per yaw
+            of each other resting pose (if any).
         cell_xy: grid cell size the heightmaps were made at in [m].
         cell_z: voxel size in z the voxel counts were made at in [m].
     """
@@ -81,8 +91,8 @@ class ObjectShape:
             raise InvalidInputError(
                 f"object '{self.name}': volume must be positive, got {self.volume}"
             )
-        if not self.orientations:
-            raise InvalidInputError(f"object '{self.name}' has no orientations")
+        if not self.orientations or not self.orientations[0].upright:
+            raise InvalidInputError(f"object '{self.name}' has no upright orientation")
         for o in self.orientations:
             if o.top.ndim != 2 or o.top.shape != o.bottom.shape:
                 raise InvalidInputError(
@@ -121,7 +131,7 @@ class ObjectShape:
             )
         if not any(
             o.footprint[0] <= container.nx and o.footprint[1] <= container.ny
-            for o in self.orientations
+            for o in self.orientations if o.upright
         ):
             w, d = self.extents[:2]
             raise ObjectTooLargeError(

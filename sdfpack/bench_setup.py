@@ -15,6 +15,7 @@ from rich.console import Console
 
 from planner.errors import InputFileError, InvalidInputError, UnknownNameError
 from planner.fileio import check_writable
+from planner.heuristics import TURNING_METHODS
 from planner.sequences import SequenceSet, generate_sequences, load_sequences, save_sequences
 from planner.shapes import ObjectShape
 from sdfpack.bench_args import (
@@ -29,6 +30,7 @@ from sdfpack.bench_records import load_records, record_path, write_atomic
 from sdfpack.bench_tasks import Task, WorkerContext, plan_tasks
 from sdfpack.bench_twin import TwinOptions
 from sdfpack.objects import load_object_set
+from sdfpack.twin_setup import check_mode_methods
 
 PROTOCOL_KEYS = ("mode", "container_spec", "objects", "object_names", "buffer", "twin")
 """Config entries that must agree between a run and the records it resumes."""
@@ -161,7 +163,9 @@ def prepare_run(settings: BenchSettings,
         InvalidInputError: bad sequences, an unavailable method or another run's ``--out``.
     """
     check_writable(settings.out, folder=True)  # a file in the way fails before any work
-    loaded = load_object_set(settings.objects, settings.container)
+    check_mode_methods(settings.mode, settings.methods)
+    loaded = load_object_set(settings.objects, settings.container,
+                             rests=bool(TURNING_METHODS.intersection(settings.methods)))
     for warning in loaded.warnings:
         console.print(f"[yellow]warning[/] {warning}")
     if GENETIC in settings.methods and "controllable" in settings.orders:

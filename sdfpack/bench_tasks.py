@@ -117,6 +117,7 @@ class WorkerInit:
     mode: str = "geometric"
     twin: TwinOptions | None = None
     fault: str | None = None
+    rests: bool = False
 
 
 class CaseRunner:
@@ -126,7 +127,7 @@ class CaseRunner:
     def __init__(self, init: WorkerInit, shapes: dict[str, ObjectShape] | None = None) -> None:
         limit_threads(1)
         if shapes is None:
-            shapes = load_object_set(init.objects, init.container).shapes
+            shapes = load_object_set(init.objects, init.container, rests=init.rests).shapes
         self.init = init
         self.ctx = WorkerContext(init.container, shapes, init.sequences, init.buffer,
                                  init.seed, init.mode, init.objects, init.twin)

@@ -82,7 +82,8 @@ def set_entries(spec: str) -> tuple[list[SourceEntry], list[SkippedObject]]:
 def load_object_set(spec: str, container: ContainerSpec,
                     yaws: Sequence[float] = DEFAULT_YAWS, *,
                     options: ImportOptions | None = None, cache: ObjectCache | None = None,
-                    workers: int = 1, progress: Progress | None = None) -> ObjectSetLoad:
+                    workers: int = 1, progress: Progress | None = None,
+                    rests: bool = False) -> ObjectSetLoad:
     """Loads every object named by ``spec`` for ``container``.
 
     Args:
@@ -94,6 +95,8 @@ def load_object_set(spec: str, container: ContainerSpec,
         cache: processed-object cache (default :func:`objectlib.cache.default_cache_dir`).
         workers: processes for objects not in the cache.
         progress: called with each finished object's name.
+        rests: also give the shapes their resting poses besides the upright one (for the
+            methods of :data:`planner.heuristics.TURNING_METHODS`).
 
     Returns:
         The shapes, processed objects and warnings about skipped or changed objects.
@@ -110,7 +113,7 @@ def load_object_set(spec: str, container: ContainerSpec,
     warnings = [s.message() for s in summary.skipped]
     for name, obj in summary.objects.items():
         try:
-            shapes[name] = obj.planner_shape(container, opts.yaws)
+            shapes[name] = obj.planner_shape(container, opts.yaws, rests=rests)
         except PlannerError as exc:
             warnings.append(f"skipped object '{name}' ({obj.source}): {exc}")
             continue

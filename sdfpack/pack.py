@@ -19,6 +19,7 @@ from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, StepRecord, run_episode
 from planner.errors import InputFileError, InvalidInputError, PlannerError, UnknownNameError
 from planner.fileio import check_writable
+from planner.heuristics import TURNING_METHODS
 from planner.packer import Packer, PackerConfig
 from planner.sequences import generate_sequences, load_sequences
 from planner.shapes import ObjectShape
@@ -28,6 +29,7 @@ from sdfpack.pack_args import MODES
 from sdfpack.resume import open_run, resumed_args, write_trajectory
 from sdfpack.twin_setup import (
     body_records,
+    check_mode_methods,
     twin_camera,
     twin_clearance,
     twin_executor,
@@ -160,7 +162,8 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
 
         check_in_view(camera, container)
     config = PackerConfig(method=args.method, order=args.order, buffer_size=args.buffer)
-    loaded = load_object_set(args.objects, container)
+    check_mode_methods(args.mode, [args.method])
+    loaded = load_object_set(args.objects, container, rests=args.method in TURNING_METHODS)
     for warning in loaded.warnings:
         console.print(f"[yellow]warning:[/] {warning}")
     sequence = _sequence(args, loaded.shapes)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Iterable
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -16,6 +17,7 @@ from objectlib.pipeline import import_entries
 from objectlib.records import ImportOptions
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
+from planner.heuristics import TURNING_METHODS
 from planner.shapes import ObjectShape
 from sdfpack.objects import set_entries
 
@@ -151,6 +153,23 @@ def twin_camera(args: argparse.Namespace) -> CameraSpec:
                       views=offsets)
 
 
+def check_mode_methods(mode: str, methods: Iterable[str]) -> None:
+    """Refuses methods the twin's ``mode`` cannot carry out: in robot mode the suction tool
+    picks an object from its top as it stands at the staging area, so it cannot lay one on
+    its side (no re-grasp), which the methods of
+    :data:`planner.heuristics.TURNING_METHODS` do.
+
+    Raises:
+        InvalidInputError: such a method in robot mode.
+    """
+    turning = sorted(TURNING_METHODS.intersection(methods))
+    if mode == "robot" and turning:
+        raise InvalidInputError(
+            f"method '{turning[0]}' lays objects on their sides, which the robot's suction "
+            "tool cannot do (it picks objects upright, with no re-grasp): use --mode "
+            "physics or geometric")
+
+
 def twin_shapes(sequence: list[ObjectShape], executor,
                 clearance: float = TWIN_CLEARANCE) -> list[ObjectShape]:
     """The sequence's shapes rasterised again from the twin's collision hulls with
@@ -165,8 +184,9 @@ def twin_shapes(sequence: list[ObjectShape], executor,
                 shapes[s.name] = s
                 continue
             shape = obj.planner_shape(executor.cell.container,
-                                      tuple(o.yaw for o in s.orientations),
-                                      clearance=clearance)
+                                      tuple(o.yaw for o in s.orientations if o.upright),
+                                      clearance=clearance,
+                                      rests=not all(o.upright for o in s.orientations))
             shapes[s.name] = replace(shape, metadata={**shape.metadata, **s.metadata})
     return [shapes[s.name] for s in sequence]
 

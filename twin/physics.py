@@ -248,7 +248,8 @@ class PhysicsExecutor(Settling):
             del self._frames[frames:], self._frame_times[frames:]
             self._park(index)
             mujoco.mj_forward(self.model, self.data)
-        realisation = self._realisation(index, planned_world, chosen.yaw, settle_time, stable)
+        realisation = self._realisation(index, planned_world, chosen.rotation, settle_time,
+                                        stable)
         success = stable and realisation.in_container
         if success:
             self._placed.append(index)

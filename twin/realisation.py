@@ -61,7 +61,7 @@ def measure_realisation(position: np.ndarray, rotation: np.ndarray, planned_posi
         position: settled body origin ``float64[3]`` [m].
         rotation: settled body rotation ``float64[3, 3]``.
         planned_position: planned body origin [m].
-        planned_rotation: planned body rotation (a turn about the vertical).
+        planned_rotation: planned body rotation (a resting pose turned about the vertical).
         ball_centre: the object's ball centre in its own frame (:func:`twin.symmetry.
             ball_centre`), or None: a ball is measured by its centre, with no tilt or yaw.
         in_container: the object rests inside the container.
@@ -84,7 +84,8 @@ def measure_realisation(position: np.ndarray, rotation: np.ndarray, planned_posi
                           math.atan2(planned[1], planned[0])) if lying else 0.0
     else:
         drift = float(np.linalg.norm(position - planned_position))
-        tilt = float(math.acos(np.clip(rotation[2, 2], -1.0, 1.0)))
-        yaw_error = _wrap(_yaw(rotation) - _yaw(planned_rotation))
+        up = planned_rotation[2]  # the body axis the plan points up
+        tilt = float(math.acos(np.clip((rotation @ up)[2], -1.0, 1.0)))
+        yaw_error = _wrap(_yaw(rotation @ planned_rotation.T))
     return Realisation(position_drift=drift, tilt=tilt, yaw_error=float(yaw_error),
                        in_container=in_container, settle_time=float(settle_time), stable=stable)

@@ -200,7 +200,8 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
             return self._diverged(index, info, saved, frames, proposal)
         T = self.cell.T_world_container
         planned_world = T[:3, :3] @ np.asarray(pose.position) + T[:3, 3]
-        realisation = self._realisation(index, planned_world, pose.yaw, settle_time, stable)
+        realisation = self._realisation(index, planned_world, pose.rotation, settle_time,
+                                        stable)
         success = realisation.in_container
         if success:
             self._placed.append(index)

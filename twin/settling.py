@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from planner.meshgen import rotation_z
 from planner.placement import Placement
 from twin.cell import Cell
 from twin.realisation import Realisation, measure_realisation
@@ -109,7 +108,8 @@ class Settling:
             planned_world = self._spawn(index, placement)
             settle_time, stable = self._settle(record=False,
                                                max_time=self.rehearsal_params.max_time)
-            return self._realisation(index, planned_world, placement.yaw, settle_time, stable)
+            return self._realisation(index, planned_world, placement.rotation, settle_time,
+                                    stable)
         finally:
             self._activate(index, was_active)
             mujoco.mj_setState(self.model, self.data, state, state_kind)
@@ -161,13 +161,14 @@ class Settling:
         return bool(0.0 <= local[0] <= c.width and 0.0 <= local[1] <= c.depth
                     and -0.01 <= local[2] <= c.height)
 
-    def _realisation(self, index: int, planned_world: np.ndarray, planned_yaw: float,
+    def _realisation(self, index: int, planned_world: np.ndarray, planned_rotation: np.ndarray,
                      settle_time: float, stable: bool) -> Realisation:
-        """How object ``index`` came to rest against its planned world position and yaw."""
+        """How object ``index`` came to rest against its planned world position and its
+        planned rotation in the container frame (:attr:`planner.placement.Placement.rotation`)."""
         body = self.data.body(self.bodies[index])
         T = self.cell.T_world_container
         return measure_realisation(
             body.xpos, body.xmat.reshape(3, 3), planned_world,
-            T[:3, :3] @ rotation_z(planned_yaw), self._ball_centres[index],
+            T[:3, :3] @ planned_rotation, self._ball_centres[index],
             in_container=self._inside(index) and stable, settle_time=settle_time,
             stable=stable, axis=self._axes[index])

@@ -1,0 +1,131 @@
+"""Resting poses besides the upright one (planner.rests) and the method that uses them,
+``sdf_poses``: shapes, placements, the packer, the CLI and physics."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from planner.container import ContainerSpec
+from planner.episode import run_episode
+from planner.meshgen import TriangleMesh
+from planner.packer import Packer, PackerConfig
+from planner.placement import make_placement
+from planner.rasterize import shape_from_mesh
+from planner.rests import SIDE_POSES, UPRIGHT, quaternion_matrix, resting_poses
+from sdfpack.cli import main
+from twin.runlog import read_run
+
+CONTAINER = ContainerSpec(0.16, 0.16, 0.12)
+
+
+def _mesh(solid: trimesh.Trimesh) -> TriangleMesh:
+    return TriangleMesh(np.asarray(solid.vertices), np.asarray(solid.faces))
+
+
+def _box(x: float, y: float, z: float) -> TriangleMesh:
+    return _mesh(trimesh.creation.box(extents=(x, y, z)))
+
+
+def test_boxes_lie_on_their_sides_round_objects_and_cubes_do_not() -> None:
+    poses = resting_poses(_box(0.10, 0.05, 0.03), CONTAINER.cell_z)
+    assert poses == (UPRIGHT, *SIDE_POSES)
+    heights = [np.ptp((_box(0.10, 0.05, 0.03).vertices @ quaternion_matrix(q).T)[:, 2])
+               for q in poses]
+    np.testing.assert_allclose(heights, [0.03, 0.05, 0.10])
+    assert resting_poses(_box(0.05, 0.05, 0.05), CONTAINER.cell_z) == (UPRIGHT,)
+    cylinder = _mesh(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32))
+    assert resting_poses(cylinder, CONTAINER.cell_z) == (UPRIGHT,)
+    # a square-section box has one side pose: both quarter turns give the same height
+    assert len(resting_poses(_box(0.04, 0.04, 0.10), CONTAINER.cell_z)) == 2
+
+
+def test_a_lying_placement_poses_the_mesh_on_its_footprint() -> None:
+    """The pose a placement names puts the mesh exactly into the footprint block and the
+    height the planner rasterised, for every orientation of every pose."""
+    mesh = _box(0.10, 0.05, 0.03)
+    shape = shape_from_mesh(mesh, "box", CONTAINER, rests=resting_poses(mesh, 0.002))
+    assert len(shape.orientations) == 12 and sum(o.upright for o in shape.orientations) == 4
+    for index, oriented in enumerate(shape.orientations):
+        placement = make_placement(shape, CONTAINER, 0, index, 3, 2, 0.04, 0.0)
+        assert placement.rest == oriented.rest
+        v = mesh.vertices @ placement.rotation.T + placement.position
+        cell = CONTAINER.cell_xy
+        w, d = oriented.footprint
+        assert v[:, 0].min() >= 3 * cell - 1e-9 and v[:, 0].max() <= (3 + w) * cell + 1e-9
+        assert v[:, 1].min() >= 2 * cell - 1e-9 and v[:, 1].max() <= (2 + d) * cell + 1e-9
+        np.testing.assert_allclose([v[:, 2].min(), v[:, 2].max()],
+                                   [0.04, 0.04 + oriented.height], atol=1e-9)
+        q = np.asarray(placement.quaternion)
+        assert math.isclose(float(q @ q), 1.0)
+        assert ("rest" in placement.to_dict()) == (not oriented.upright)
+
+
+def _shelf() -> np.ndarray:
+    """A floor raised to 8 cm: a 10 cm upright box no longer fits under the 12 cm top."""
+    return np.full((CONTAINER.nx, CONTAINER.ny), 0.08, dtype=np.float32)
+
+
+def test_only_the_turning_method_plans_with_the_side_poses() -> None:
+    mesh = _box(0.05, 0.03, 0.10)  # standing upright: 10 cm tall
+    shape = shape_from_mesh(mesh, "tall", CONTAINER, rests=resting_poses(mesh, 0.002))
+    upright_only = shape_from_mesh(mesh, "tall", CONTAINER)
+    assert Packer(CONTAINER, PackerConfig(method="sdf")).propose(_shelf(), [shape]).chosen \
+        is None
+    lying = Packer(CONTAINER, PackerConfig(method="sdf_poses")).propose(_shelf(), [shape])
+    assert lying.chosen is not None and lying.chosen.rest != UPRIGHT
+    assert lying.chosen.z == pytest.approx(0.08)
+    # on an empty floor SDF-Min plans the same with and without the extra orientations
+    empty = np.zeros((CONTAINER.nx, CONTAINER.ny), dtype=np.float32)
+    a = Packer(CONTAINER, PackerConfig(method="sdf")).propose(empty, [shape]).chosen
+    b = Packer(CONTAINER, PackerConfig(method="sdf")).propose(empty, [upright_only]).chosen
+    assert a == b
+
+
+def test_lying_boxes_pack_more_of_a_sequence_of_tall_ones() -> None:
+    mesh = _box(0.05, 0.03, 0.10)
+    shape = shape_from_mesh(mesh, "tall", CONTAINER, rests=resting_poses(mesh, 0.002))
+    sequence = [shape] * 40
+    packed = {m: len(run_episode(sequence, CONTAINER, PackerConfig(method=m)).packed)
+              for m in ("sdf", "sdf_poses")}
+    assert packed["sdf_poses"] > packed["sdf"]
+
+
+def _tall_boxes(folder: Path) -> Path:
+    folder.mkdir()
+    trimesh.creation.box(extents=(0.05, 0.03, 0.10)).export(folder / "tall.obj")
+    trimesh.creation.box(extents=(0.06, 0.04, 0.09)).export(folder / "post.obj")
+    (folder / "manifest.json").write_text(json.dumps([  # standing, as the files have them
+        {"name": "tall", "file": "tall.obj", "upright": "as_is", "density": 400},
+        {"name": "post", "file": "post.obj", "upright": "as_is", "density": 400}]))
+    return folder
+
+
+def test_in_physics_lying_placements_come_to_rest_as_planned(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
+    objects = _tall_boxes(tmp_path / "objects")
+    out = tmp_path / "run"
+    argv = ["pack", "--method", "sdf_poses", "--mode", "physics", "--no-rehearse",
+            "--objects", str(objects), "--container", "0.16x0.16x0.12", "--length", "10",
+            "--out", str(out)]
+    assert main(argv) == 0
+    steps = [s for s in read_run(out).steps if s.get("placement")]
+    lying = [s for s in steps if "rest" in s["placement"]]
+    assert lying, "no placement on a side"
+    for step in lying:
+        assert step["success"]
+        assert step["execution"]["position_drift"] < 0.01
+        assert step["execution"]["tilt"] < math.radians(5)
+
+    capsys.readouterr()
+    argv[argv.index("physics")] = "robot"
+    assert main([*argv[:-1], str(tmp_path / "robot")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "sdf_poses" in err and "--mode physics" in err
+    assert not (tmp_path / "robot").exists()
