@@ -39,3 +39,19 @@ def test_a_rolled_ball_is_measured_by_its_centre() -> None:
                                 in_container=True, settle_time=0.2, stable=True)
     assert plain.position_drift > 0.005 and math.degrees(plain.tilt) == pytest.approx(30.0)
 
+
+
+def test_a_lying_plan_is_measured_against_its_own_rotation() -> None:
+    lying = rotation_z(math.radians(30)) @ _tilted(math.radians(90))  # on its side
+    settled = rotation_z(math.radians(3)) @ lying
+    r = measure_realisation(np.zeros(3), settled, np.zeros(3), lying, None,
+                            in_container=True, settle_time=0.2, stable=True)
+    assert math.degrees(r.tilt) == pytest.approx(0.0, abs=1e-9)
+    assert math.degrees(r.yaw_error) == pytest.approx(3.0)
+    tipped = _tilted(math.radians(5)) @ lying  # tipped 5 deg about the world x axis
+    r = measure_realisation(np.zeros(3), tipped, np.zeros(3), lying, None,
+                            in_container=True, settle_time=0.2, stable=True)
+    assert math.degrees(r.tilt) == pytest.approx(5.0)
+    upright = measure_realisation(np.zeros(3), lying, np.zeros(3), np.eye(3), None,
+                                  in_container=True, settle_time=0.2, stable=True)
+    assert math.degrees(upright.tilt) == pytest.approx(90.0)  # against an upright plan

@@ -39,8 +39,8 @@ class Realisation:
         return {k: float(v) if isinstance(v, float) else v for k, v in self.__dict__.items()}
 
 
-def _yaw(rotation: np.ndarray) -> float:
-    return math.atan2(rotation[1, 0], rotation[0, 0])
+def _heading(direction: np.ndarray) -> float:
+    return math.atan2(direction[1], direction[0])
 
 
 def _elevation(direction: np.ndarray) -> float:
@@ -86,6 +86,8 @@ def measure_realisation(position: np.ndarray, rotation: np.ndarray, planned_posi
         drift = float(np.linalg.norm(position - planned_position))
         up = planned_rotation[2]  # the body axis the plan points up
         tilt = float(math.acos(np.clip((rotation @ up)[2], -1.0, 1.0)))
-        yaw_error = _wrap(_yaw(rotation @ planned_rotation.T))
+        # the heading of the body axis the plan lays most level (x for an upright plan)
+        axis = int(np.argmin(np.round(np.abs(planned_rotation[2]), 9)))
+        yaw_error = _wrap(_heading(rotation[:, axis]) - _heading(planned_rotation[:, axis]))
     return Realisation(position_drift=drift, tilt=tilt, yaw_error=float(yaw_error),
                        in_container=in_container, settle_time=float(settle_time), stable=stable)
