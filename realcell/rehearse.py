@@ -22,6 +22,7 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError, ObjectTooLargeError, UnknownNameError
 from planner.feasibility import apply_placement
+from planner.heuristics import TURNING_METHODS
 from planner.meshgen import rotation_z
 from planner.packer import Packer, PackerConfig, Proposal
 from planner.placement import Placement
@@ -200,6 +201,10 @@ def rehearse(job: Job, objects: Mapping[str, PlannableObject],
         clock = now
 
     source = job.source.name
+    if job.method in TURNING_METHODS:
+        raise InvalidInputError(
+            f"{source}: method '{job.method}' lays objects on their sides, which the cell's "
+            "suction tool cannot do (it picks objects upright, with no re-grasp)")
     container = job_container(job)
     shapes = _shapes(job, objects, container)
     scan = scan_frames(job.frames, job.camera, job.T_base_optical, job.T_base_container,

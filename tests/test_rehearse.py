@@ -180,6 +180,7 @@ def test_after_flags_a_step_whose_object_is_not_where_planned(cell_and_job, plan
                                                        [0, 0, 1, -0.1], [0, 0, 0, 1]]}),
      "container.pose"),
     (lambda d: d["pick"]["pose"].update(translation=[2.5, 2.5, 0.0]), "pick.pose"),
+    (lambda d: d.update(method="sdf_poses"), "sdf_poses"),  # no re-grasp in the cell
 ])
 def test_bad_jobs_are_one_line_errors_and_leave_no_output(cell_and_job, tmp_path: Path,
                                                           capsys, edit, field: str) -> None:
