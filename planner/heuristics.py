@@ -286,20 +286,26 @@ HEURISTICS: dict[str, HeuristicFn] = {
     "random": random_fit,
     **{name: sdf_ablation(name) for name in SDF_ABLATIONS},
     "sdf_poses": sdf_min,
+    "sdf_poses_fallback": sdf_min,
 }
 """Placement heuristics by name. Genetic-DBL (an order search) lives in planner.genetic."""
 
-NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", "sdf_poses"})
+NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", "sdf_poses", "sdf_poses_fallback"})
 
-TURNING_METHODS = frozenset({"sdf_poses"})
+TURNING_METHODS = frozenset({"sdf_poses", "sdf_poses_fallback"})
 """Methods that may also lay an object on its sides (its resting poses besides the upright
 one, :mod:`planner.rests`); the others plan with the upright pose only."""
+
+FALLBACK_TURNING = frozenset({"sdf_poses_fallback"})
+"""Turning methods that try an object's other resting poses only when it has no feasible
+upright placement (the others score every pose alike)."""
 
 METHOD_LABELS: dict[str, str] = {
     "random": "Random", "first_fit": "First-Fit", "dblf": "DBLF", "mta": "MTA", "hm": "HM",
     "sdf": "SDF-Min", "genetic_dblf": "Genetic-DBL", "sdf_no_tsdf": "SDF-Min w/o TSDF",
     "sdf_no_tsdf_reg": "SDF-Min w/o TSDF & regularity",
     "sdf_no_balance": "SDF-Min w/o size balancing", "sdf_poses": "SDF-Min + resting poses",
+    "sdf_poses_fallback": "SDF-Min + resting poses if stuck",
 }
 """Display names of the methods, in the order reports list them (the paper's tables)."""
 

@@ -21,6 +21,7 @@ from planner.feasibility import (
     validate_heightmap,
 )
 from planner.heuristics import (
+    FALLBACK_TURNING,
     HEURISTICS,
     NEEDS_TSDF,
     TURNING_METHODS,
@@ -156,6 +157,7 @@ class Packer:
         self.config = config or PackerConfig()
         self._heuristic = get_heuristic(self.config.method)
         self._turns = self.config.method in TURNING_METHODS
+        self._turns_if_stuck = self.config.method in FALLBACK_TURNING
         self._rng = np.random.default_rng(self.config.seed)
         self._tsdf = None
         if self.config.method in NEEDS_TSDF:
@@ -238,9 +240,9 @@ class Packer:
     ) -> bool:
         cfg = self.config
         found = False
-        for yaw_index, oriented in enumerate(shape.orientations):
-            if not (oriented.upright or self._turns):
-                continue
+        for yaw_index, oriented in enumerate(shape.orientations):  # the upright ones first
+            if not oriented.upright and (not self._turns or (self._turns_if_stuck and found)):
+                break
             fmap = feasibility_map(heightmap, self.container, oriented, cfg.stability)
             if fmap is None:
                 continue

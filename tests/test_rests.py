@@ -87,13 +87,29 @@ def test_only_the_turning_method_plans_with_the_side_poses() -> None:
     assert a == b
 
 
+def test_the_fallback_lays_an_object_down_only_when_it_cannot_stand() -> None:
+    mesh = _box(0.10, 0.05, 0.03)  # lying flat: its side poses stand it up
+    shape = shape_from_mesh(mesh, "flat", CONTAINER, rests=resting_poses(mesh, 0.002))
+    empty = np.zeros((CONTAINER.nx, CONTAINER.ny), dtype=np.float32)
+    proposals = {m: Packer(CONTAINER, PackerConfig(method=m)).propose(empty, [shape])
+                 for m in ("sdf", "sdf_poses", "sdf_poses_fallback")}
+    assert proposals["sdf_poses_fallback"].chosen == proposals["sdf"].chosen
+    assert len(proposals["sdf_poses_fallback"].score_maps) == 4  # the upright yaws only
+    assert len(proposals["sdf_poses"].score_maps) == 12
+    tall = shape_from_mesh(_box(0.05, 0.03, 0.10), "tall", CONTAINER,
+                           rests=resting_poses(_box(0.05, 0.03, 0.10), 0.002))
+    stuck = Packer(CONTAINER, PackerConfig(method="sdf_poses_fallback")).propose(_shelf(), [tall])
+    assert stuck.chosen is not None and stuck.chosen.rest != UPRIGHT
+
+
 def test_lying_boxes_pack_more_of_a_sequence_of_tall_ones() -> None:
+    container = ContainerSpec(0.16, 0.16, 0.16)  # room for a layer of lying ones on top
     mesh = _box(0.05, 0.03, 0.10)
-    shape = shape_from_mesh(mesh, "tall", CONTAINER, rests=resting_poses(mesh, 0.002))
+    shape = shape_from_mesh(mesh, "tall", container, rests=resting_poses(mesh, 0.002))
     sequence = [shape] * 40
-    packed = {m: len(run_episode(sequence, CONTAINER, PackerConfig(method=m)).packed)
-              for m in ("sdf", "sdf_poses")}
-    assert packed["sdf_poses"] > packed["sdf"]
+    packed = {m: len(run_episode(sequence, container, PackerConfig(method=m)).packed)
+              for m in ("sdf", "sdf_poses", "sdf_poses_fallback")}
+    assert packed["sdf_poses"] > packed["sdf"] and packed["sdf_poses_fallback"] > packed["sdf"]
 
 
 def _tall_boxes(folder: Path) -> Path:
