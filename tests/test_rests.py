@@ -145,3 +145,21 @@ def test_in_physics_lying_placements_come_to_rest_as_planned(
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "sdf_poses" in err and "--mode physics" in err
     assert not (tmp_path / "robot").exists()
+
+
+def test_the_paired_comparison_counts_cases_won_and_lost(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from benchmarks.paired import main as paired
+
+    out = tmp_path / "bench"
+    assert main(["bench", "--cases", "3", "--length", "30", "--methods", "sdf,sdf_poses",
+                 "--order", "fixed", "--workers", "1", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert paired([str(out), "--method", "sdf_poses"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("fixed: 3 cases, sdf_poses vs sdf: mean volume ")
+    counts = [int(w) for w in lines[1].replace(",", " ").replace(";", " ").split()
+              if w.isdigit()]
+    assert sum(counts[:3]) == 3  # wins + ties + losses
+    assert paired([str(out), "--method", "dblf"]) == 2
+    assert "no case that both dblf and sdf ran" in capsys.readouterr().err
