@@ -23,10 +23,11 @@ TIE = 1e-6  # [m^3]: volumes closer than 1 cm^3 are a tie
 
 
 def paired(records: list[CaseRecord], method: str, against: str, order: str,
-           worst: int = 3) -> list[str]:
+           worst: int = 3, first: int | None = None) -> list[str]:
     """The report lines of ``method`` against ``against`` in ``order`` on their common cases
-    (empty when they share none)."""
-    by = {(r.method, r.case): r for r in records if r.order == order}
+    (those below ``first`` if given; empty when they share none)."""
+    by = {(r.method, r.case): r for r in records
+          if r.order == order and (first is None or r.case < first)}
     cases = sorted(c for m, c in by if m == method and (against, c) in by)
     if not cases:
         return []
@@ -61,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out", type=Path, help="an sdfpack bench output directory")
     parser.add_argument("--method", required=True, help="the method to judge")
     parser.add_argument("--against", default="sdf", help="the method to compare with (sdf)")
+    parser.add_argument("--first", type=int, default=None, metavar="N",
+                        help="only cases 0..N-1 (to match a method run on fewer cases)")
     args = parser.parse_args(argv)
     try:
         records = load_records(args.out)
@@ -68,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"paired: error: {exc}", file=sys.stderr)
         return 2
     lines = [line for order in ("fixed", "decreasing", "controllable")
-             for line in paired(records, args.method, args.against, order)]
+             for line in paired(records, args.method, args.against, order, first=args.first)]
     if not lines:
         print(f"paired: error: {args.out} has no case that both {args.method} and "
               f"{args.against} ran", file=sys.stderr)
