@@ -1,7 +1,8 @@
 """Fault injection with the real simulator, renderer and file system: a physics blow-up
-(settling, or while the arm carries the object), an IK failure, a renderer that cannot start and a full disk. Each fault ends as that step's
-recorded failure or as a one-line error with exit status 2 and only whole files, and a rerun
-(``--resume`` where it applies) gives the same run as one without the fault.
+(settling, or while the arm carries the object), an IK failure, a renderer that cannot
+start and a full disk. Each fault ends as that step's recorded failure or as a one-line
+error with exit status 2 and only whole files, and a rerun (``--resume`` where it applies)
+gives the same run as one without the fault.
 
 The hooks: ``SDFPACK_TWIN_FAULT`` (:data:`twin.physics.TWIN_FAULT_ENV`) and
 ``SDFPACK_WRITE_FAULT`` (:data:`planner.fileio.WRITE_FAULT_ENV`); the renderer fails for
