@@ -297,7 +297,7 @@ class ScanSceneExecutor(RobotExecutor):
         settle_time, stable = self._settle()
         T = self.cell.T_world_container
         planned_world = T[:3, :3] @ np.asarray(pose.position) + T[:3, 3]
-        outcome = self._realisation(index, planned_world, pose.yaw, settle_time, stable)
+        outcome = self._realisation(index, planned_world, pose.rotation, settle_time, stable)
         miss = error(outcome, self.rehearsal_params)
         return Attempt(pose, rank, miss <= 1.0,
                        float(outcome.position_drift) if math.isfinite(miss) else None,

@@ -22,6 +22,7 @@ import imageio.v3 as iio
 import numpy as np
 
 from planner.container import ContainerSpec
+from planner.meshgen import rotation_z
 from planner.packer import Packer, PackerConfig
 from planner.shapes import ObjectShape
 from realcell.poses import gl_from_optical, pose_record
@@ -160,7 +161,7 @@ class SyntheticCell:
         settle_time, stable = executor._settle()
         T = self.T_world_container
         planned = T[:3, :3] @ T_container_object[:3, 3] + T[:3, 3]
-        outcome = executor._realisation(index, planned, yaw_of(T_container_object),
+        outcome = executor._realisation(index, planned, rotation_z(yaw_of(T_container_object)),
                                         settle_time, stable)
         if outcome.in_container:
             executor._placed.append(index)
