@@ -34,6 +34,7 @@ from planner.shapes import ObjectShape
 from sdfpack.bench_args import GENETIC_GENERATIONS, GENETIC_POPULATION
 from sdfpack.bench_records import CaseRecord, TwinMetrics
 from sdfpack.objects import set_entries
+from sdfpack.twin_setup import shape_like
 
 DENSITY_RANGE = (100.0, 1000.0)
 """[kg/m^3] the random densities of the paper's protocol ("mass randomly around (0, 1) per
@@ -117,9 +118,7 @@ class TwinWorker:
         """The planner shape rasterised from the hulls the simulation collides with."""
         shape = self._shapes.get(name)
         if shape is None:
-            raw = self._hulled[name].planner_shape(self.container,
-                                                   tuple(o.yaw for o in base.orientations))
-            shape = replace(raw, metadata={**raw.metadata, **base.metadata})
+            shape = shape_like(self._hulled[name], self.container, base)
             self._shapes[name] = shape
         return shape
 

@@ -183,12 +183,18 @@ def twin_shapes(sequence: list[ObjectShape], executor,
             if obj is None:
                 shapes[s.name] = s
                 continue
-            shape = obj.planner_shape(executor.cell.container,
-                                      tuple(o.yaw for o in s.orientations if o.upright),
-                                      clearance=clearance,
-                                      rests=not all(o.upright for o in s.orientations))
-            shapes[s.name] = replace(shape, metadata={**shape.metadata, **s.metadata})
+            shapes[s.name] = shape_like(obj, executor.cell.container, s, clearance)
     return [shapes[s.name] for s in sequence]
+
+
+def shape_like(obj, container: ContainerSpec, base: ObjectShape,
+               clearance: float = 0.0) -> ObjectShape:
+    """The planner shape of processed object ``obj`` (rasterised from its hulls) with the
+    yaws and resting poses of ``base`` and its metadata, ``clearance`` [m] of slack."""
+    shape = obj.planner_shape(container, tuple(o.yaw for o in base.orientations if o.upright),
+                              clearance=clearance,
+                              rests=not all(o.upright for o in base.orientations))
+    return replace(shape, metadata={**shape.metadata, **base.metadata})
 
 
 def body_records(executor) -> dict:

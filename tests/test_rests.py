@@ -163,3 +163,22 @@ def test_the_paired_comparison_counts_cases_won_and_lost(
     assert sum(counts[:3]) == 3  # wins + ties + losses
     assert paired([str(out), "--method", "dblf"]) == 2
     assert "no case that both dblf and sdf ran" in capsys.readouterr().err
+
+
+def test_the_twins_hull_shapes_keep_the_resting_poses(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """Physics and robot runs plan with shapes rasterised again from the collision hulls
+    (``pack`` and ``bench`` alike): they keep the loaded shapes' yaws and resting poses."""
+    from sdfpack.objects import load_object_set
+    from sdfpack.twin_setup import shape_like
+
+    monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
+    loaded = load_object_set(str(_tall_boxes(tmp_path / "objects")), CONTAINER, rests=True)
+    base = loaded.shapes["tall"]
+    again = shape_like(loaded.objects["tall"], CONTAINER, base, clearance=0.004)
+    assert [(o.yaw, o.rest) for o in again.orientations] == \
+        [(o.yaw, o.rest) for o in base.orientations]
+    assert sum(not o.upright for o in again.orientations) == 8
+    upright = load_object_set(str(tmp_path / "objects"), CONTAINER).shapes["tall"]
+    assert all(o.upright for o in shape_like(loaded.objects["tall"], CONTAINER,
+                                             upright).orientations)
