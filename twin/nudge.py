@@ -143,11 +143,14 @@ class Nudge:
                 "lift": self.lift}
 
 
-def footprint(hulls: tuple[TriangleMesh, ...], yaw: float, params: NudgeParams) -> Footprint:
-    """Footprint of the union of ``hulls`` (object frame) turned by ``yaw``."""
+def footprint(hulls: tuple[TriangleMesh, ...], turn: float | np.ndarray,
+              params: NudgeParams) -> Footprint:
+    """Footprint of the union of ``hulls`` (object frame) turned by ``turn``: a yaw [rad]
+    about z, or a ``float[3, 3]`` rotation (a resting pose turned about z,
+    :attr:`planner.placement.Placement.rotation`)."""
     if not hulls:
         raise InvalidInputError("an object without hulls has no footprint")
-    rot = rotation_z(yaw)
+    rot = np.asarray(turn, dtype=np.float64) if np.ndim(turn) == 2 else rotation_z(float(turn))
     vertices = [np.asarray(h.vertices, dtype=np.float64) @ rot.T for h in hulls]
     faces, offset = [], 0
     for h, v in zip(hulls, vertices, strict=True):
@@ -270,9 +273,9 @@ class Nudger:
               placement: Placement) -> tuple[Placement, Nudge]:
         """``placement`` shifted by :func:`nudge`, and the nudge (check ``gap`` against
         ``params.min_gap``)."""
-        key = (name, round(placement.yaw, 9))
+        key = (name, round(placement.yaw, 9), placement.rest)
         if key not in self._prints:
-            self._prints[key] = footprint(hulls, placement.yaw, self.params)
+            self._prints[key] = footprint(hulls, placement.rotation, self.params)
         x, y, z = placement.position
         found = nudge(self.points(), self.container, self._prints[key], (x, y), placement.z,
                       self.params)
