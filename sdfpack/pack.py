@@ -105,7 +105,10 @@ def _meta(
         s.name: {
             "volume": s.volume,
             "extents": list(s.extents),
-            "yaws": [o.yaw for o in s.orientations],
+            "yaws": [o.yaw for o in s.orientations if o.upright],
+            **({"resting_poses": sorted({tuple(o.rest) for o in s.orientations
+                                         if not o.upright})}
+               if not all(o.upright for o in s.orientations) else {}),
             **s.metadata,
         }
         for s in sequence

@@ -182,3 +182,12 @@ def test_the_twins_hull_shapes_keep_the_resting_poses(tmp_path: Path,
     upright = load_object_set(str(tmp_path / "objects"), CONTAINER).shapes["tall"]
     assert all(o.upright for o in shape_like(loaded.objects["tall"], CONTAINER,
                                              upright).orientations)
+
+
+def test_a_run_records_its_objects_resting_poses(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert main(["pack", "--method", "sdf_poses", "--length", "12", "--out", str(out)]) == 0
+    objects = read_run(out).run["objects"]
+    lying = [name for name, record in objects.items() if "resting_poses" in record]
+    assert lying and all(len(objects[n]["yaws"]) == 4 for n in objects)
+    assert all(len(objects[n]["resting_poses"]) in (1, 2) for n in lying)
