@@ -150,8 +150,11 @@ def test_a_killed_record_leaves_no_video_and_rerenders_a_valid_one(tmp_path: Pat
     video = tmp_path / "demo.mp4"
     argv = ["record", str(run), "-o", str(video), "--size", "160x120", "--fps", "10"]
     started = lambda: any(tmp_path.glob(".demo.*.mp4"))  # noqa: E731 - the temporary
-    if kill_when(argv, started, float(np.random.default_rng(5).uniform(0, 0.3))):
-        assert not video.exists()  # nothing half-written under the output's name
+    if kill_when(argv, started, float(np.random.default_rng(5).uniform(0, 0.3))) \
+            and video.exists():  # killed after its rename: then the video is whole
+        frames = iio.imread(video)
+        assert frames.ndim == 4 and len(frames) > 1 and frames.shape[1:] == (120, 160, 3)
+        video.unlink()
 
     assert main(argv) == 0
     frames = iio.imread(video)
