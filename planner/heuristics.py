@@ -8,7 +8,7 @@ heights in z voxels, TSDF in xy cells, areas in xy cells squared.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -295,6 +295,11 @@ NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", "sdf_poses", "sdf_poses_fallbac
 TURNING_METHODS = frozenset({"sdf_poses", "sdf_poses_fallback"})
 """Methods that may also lay an object on its sides (its resting poses besides the upright
 one, :mod:`planner.rests`); the others plan with the upright pose only."""
+
+def turns_objects(methods: Iterable[str]) -> bool:
+    """Whether any of ``methods`` is a turning method (its shapes need the resting poses)."""
+    return not TURNING_METHODS.isdisjoint(methods)
+
 
 FALLBACK_TURNING = frozenset({"sdf_poses_fallback"})
 """Turning methods that try an object's other resting poses only when it has no feasible

@@ -9,6 +9,7 @@ import numpy as np
 
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError, ObjectTooLargeError
+from planner.rests import UPRIGHT, Quaternion
 
 DEFAULT_YAWS: tuple[float, ...] = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)
 """Default in-plane rotations in [rad] (paper: every pi/4 in [0, pi))."""
@@ -43,13 +44,13 @@ class OrientedShape:
     com_xy: tuple[float, float]
     origin: tuple[float, float, float]
     voxel_count: int
-    rest: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    rest: Quaternion = UPRIGHT
 
     @property
     def upright(self) -> bool:
         """Whether this is the object's upright pose (every method plans with those; the
         others only methods that turn objects onto their sides)."""
-        return self.rest == (1.0, 0.0, 0.0, 0.0)
+        return self.rest == UPRIGHT
 
     @property
     def mask(self) -> np.ndarray:

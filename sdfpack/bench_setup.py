@@ -15,7 +15,7 @@ from rich.console import Console
 
 from planner.errors import InputFileError, InvalidInputError, UnknownNameError
 from planner.fileio import check_writable
-from planner.heuristics import TURNING_METHODS
+from planner.heuristics import turns_objects
 from planner.sequences import SequenceSet, generate_sequences, load_sequences, save_sequences
 from planner.shapes import ObjectShape
 from sdfpack.bench_args import (
@@ -165,7 +165,7 @@ def prepare_run(settings: BenchSettings,
     check_writable(settings.out, folder=True)  # a file in the way fails before any work
     check_mode_methods(settings.mode, settings.methods)
     loaded = load_object_set(settings.objects, settings.container,
-                             rests=bool(TURNING_METHODS.intersection(settings.methods)))
+                             rests=turns_objects(settings.methods))
     for warning in loaded.warnings:
         console.print(f"[yellow]warning[/] {warning}")
     if GENETIC in settings.methods and "controllable" in settings.orders:

@@ -19,7 +19,7 @@ from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, StepRecord, run_episode
 from planner.errors import InputFileError, InvalidInputError, PlannerError, UnknownNameError
 from planner.fileio import check_writable
-from planner.heuristics import TURNING_METHODS
+from planner.heuristics import turns_objects
 from planner.packer import Packer, PackerConfig
 from planner.sequences import generate_sequences, load_sequences
 from planner.shapes import ObjectShape
@@ -166,7 +166,7 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
         check_in_view(camera, container)
     config = PackerConfig(method=args.method, order=args.order, buffer_size=args.buffer)
     check_mode_methods(args.mode, [args.method])
-    loaded = load_object_set(args.objects, container, rests=args.method in TURNING_METHODS)
+    loaded = load_object_set(args.objects, container, rests=turns_objects([args.method]))
     for warning in loaded.warnings:
         console.print(f"[yellow]warning:[/] {warning}")
     sequence = _sequence(args, loaded.shapes)
