@@ -123,7 +123,8 @@ def test_browsers_told_of_a_run_directory_cut_short_then_deleted(run_dir: Path,
             (live / "run.json").write_text(json.dumps({**full, "steps": full["steps"][:3]}))
             assert _wait(lambda: _shown_steps(page) == 3, SHOWN_WITHIN)
             assert _says(page, "run cut short or started again: run.json lists 3 steps")
-            assert viewer.selected_step == 2
+            # the slider's new end reaches the page a moment before the step is selected
+            assert _wait(lambda: viewer.selected_step == 2, SHOWN_WITHIN)
             time.sleep(0.5)  # several looks at the run directory
             assert _says(page, "run cut short")
             # run.json damaged: said once it stays so (not while a writer may be writing it)

@@ -205,7 +205,7 @@ def _still_shot(page, agree: int = 2, timeout: float = SHOWN_WITHIN) -> np.ndarr
     return last
 
 
-TEXT_LEVEL = 110  # label text (black, thin at 0.7 scale) is darker than this everywhere
+GLYPH_CONTRAST = 40  # a label's glyphs are this much darker than the canvas under them
 
 
 def _text_box(mask: np.ndarray) -> np.ndarray | None:
@@ -223,18 +223,28 @@ def _text_box(mask: np.ndarray) -> np.ndarray | None:
 
 def _drawn_boxes(page, labels: list, leaders) -> list[np.ndarray]:
     """Pixel box of each label's text as Chromium draws it, shown alone: viser writes labels
-    in black on a white box, darker than the scene around them (the page may redraw the rest
-    at another pixel ratio when busy, so the text is what is compared)."""
+    in black on a white box, so the glyphs are the pixels the label makes darker than the
+    same canvas without it (thin glyphs at 0.7 scale are grey, not black; the text is what
+    is compared, not the white box, whose padding the layout does not claim)."""
     for label in labels:
         label.visible = False
     leaders.visible = False
-    empty = _still_shot(page, agree=3)
-    dark = empty.max(axis=2) < TEXT_LEVEL
+    from scipy import ndimage
+
+    # the darkest of the empty canvas near each pixel: the scene may be drawn a pixel or two
+    # off between two shots (a busy page redraws at another pixel ratio), its lines with it
+    empty = ndimage.minimum_filter(_still_shot(page, agree=3).max(axis=2), size=5)
     found = []
     def text(shot: np.ndarray) -> np.ndarray | None:
-        box = _text_box((shot.max(axis=2) < TEXT_LEVEL) & ~dark)
-        return box if box is not None and box[2] - box[0] >= 15 and box[3] - box[1] >= 5 \
-            else None  # a line of text, not a stray pixel
+        if shot.shape[:2] != empty.shape:
+            return None
+        box = _text_box(empty - shot.max(axis=2) > GLYPH_CONTRAST)
+        if box is None:
+            return None
+        width, height = box[2] - box[0], box[3] - box[1]
+        # a line of text: not a stray pixel, and not the whole canvas redrawn at another
+        # pixel ratio (a busy page does that now and then)
+        return box if 15 <= width <= shot.shape[1] / 2 and 5 <= height <= 80 else None
 
     for label in labels:
         label.visible = True  # wait for its text (the glyphs may come a frame late)
@@ -266,7 +276,6 @@ def shown(run_dir: Path) -> Iterator[tuple[ReplayApp, object]]:
         viewer.stop()
 
 
-@pytest.mark.slow  # flaky on a loaded 2-core machine: a label can sit under the control panel
 def test_browser_labels_do_not_pile_up(shown: tuple[ReplayApp, object]) -> None:
     viewer, page = shown
     try:
