@@ -42,6 +42,8 @@ class ScoringContext:
         buffer_index: position of the object in the buffer (First-Fit ordering).
         yaw_index: index of the orientation among the object's yaws (First-Fit ordering).
         weights: SDF weights; ``delta`` also weighs the size term of the baselines.
+        turn_cost: added to every position's cost (term ``"turn"``) when the orientation
+            lays the object in another resting pose (:attr:`Turning.cost`) [z voxels].
     """
 
     container: ContainerSpec
@@ -52,6 +54,7 @@ class ScoringContext:
     buffer_index: int = 0
     yaw_index: int = 0
     weights: SdfWeights = field(default_factory=SdfWeights)
+    turn_cost: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -141,6 +144,8 @@ def sdf_min(
         terms["size_balance"] = np.full(
             fmap.z.shape, weights.delta * size_ratio(shape, oriented, container)
         )
+    if ctx.turn_cost != 0.0:
+        terms["turn"] = np.full(fmap.z.shape, ctx.turn_cost)
     return _finish(fmap, terms)
 
 
@@ -286,30 +291,59 @@ HEURISTICS: dict[str, HeuristicFn] = {
     "random": random_fit,
     **{name: sdf_ablation(name) for name in SDF_ABLATIONS},
     "sdf_poses": sdf_min,
+    "sdf_poses_free": sdf_min,
     "sdf_poses_fallback": sdf_min,
 }
 """Placement heuristics by name. Genetic-DBL (an order search) lives in planner.genetic."""
 
-NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", "sdf_poses", "sdf_poses_fallback"})
+NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", "sdf_poses", "sdf_poses_free",
+                        "sdf_poses_fallback"})
 
-TURNING_METHODS = frozenset({"sdf_poses", "sdf_poses_fallback"})
-"""Methods that may also lay an object on its sides (its resting poses besides the upright
-one, :mod:`planner.rests`); the others plan with the upright pose only."""
+
+@dataclass(frozen=True)
+class Turning:
+    """How a method uses an object's resting poses besides the upright one
+    (:mod:`planner.rests`).
+
+    Attributes:
+        only_if_stuck: try the other poses only for an object with no feasible upright
+            placement; otherwise every pose is scored alike.
+        cost: added to the cost of a placement in another pose [z voxels]: it must beat the
+            best upright one by this much. SDF-Min's TSDF term is lowest for an object
+            lying flat, which spends floor the objects after it need.
+    """
+
+    only_if_stuck: bool = False
+    cost: float = 0.0
+
+
+TURN_COST = 10.0
+"""``sdf_poses``'s :attr:`Turning.cost` [z voxels] (measured: benchmarks/RESULTS.md)."""
+
+TURNING: dict[str, Turning] = {
+    "sdf_poses": Turning(cost=TURN_COST),
+    "sdf_poses_free": Turning(),
+    "sdf_poses_fallback": Turning(only_if_stuck=True),
+}
+"""The methods that may also lay an object down, and how; the others plan upright only.
+``sdf_poses_free`` and ``sdf_poses_fallback`` are ``sdf_poses``'s ablation rows (no turn
+cost; other poses only when stuck)."""
+
+TURNING_METHODS = frozenset(TURNING)
+"""Methods whose shapes need the resting poses besides the upright one."""
+
 
 def turns_objects(methods: Iterable[str]) -> bool:
     """Whether any of ``methods`` is a turning method (its shapes need the resting poses)."""
     return not TURNING_METHODS.isdisjoint(methods)
 
 
-FALLBACK_TURNING = frozenset({"sdf_poses_fallback"})
-"""Turning methods that try an object's other resting poses only when it has no feasible
-upright placement (the others score every pose alike)."""
-
 METHOD_LABELS: dict[str, str] = {
     "random": "Random", "first_fit": "First-Fit", "dblf": "DBLF", "mta": "MTA", "hm": "HM",
     "sdf": "SDF-Min", "genetic_dblf": "Genetic-DBL", "sdf_no_tsdf": "SDF-Min w/o TSDF",
     "sdf_no_tsdf_reg": "SDF-Min w/o TSDF & regularity",
     "sdf_no_balance": "SDF-Min w/o size balancing", "sdf_poses": "SDF-Min + resting poses",
+    "sdf_poses_free": "SDF-Min + resting poses, no turn cost",
     "sdf_poses_fallback": "SDF-Min + resting poses if stuck",
 }
 """Display names of the methods, in the order reports list them (the paper's tables)."""

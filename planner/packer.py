@@ -21,10 +21,9 @@ from planner.feasibility import (
     validate_heightmap,
 )
 from planner.heuristics import (
-    FALLBACK_TURNING,
     HEURISTICS,
     NEEDS_TSDF,
-    TURNING_METHODS,
+    TURNING,
     ScoringContext,
     SdfWeights,
     get_heuristic,
@@ -156,8 +155,7 @@ class Packer:
         self.container = container
         self.config = config or PackerConfig()
         self._heuristic = get_heuristic(self.config.method)
-        self._turns = self.config.method in TURNING_METHODS
-        self._turns_if_stuck = self.config.method in FALLBACK_TURNING
+        self._turning = TURNING.get(self.config.method)
         self._rng = np.random.default_rng(self.config.seed)
         self._tsdf = None
         if self.config.method in NEEDS_TSDF:
@@ -241,7 +239,8 @@ class Packer:
         cfg = self.config
         found = False
         for yaw_index, oriented in enumerate(shape.orientations):  # the upright ones first
-            if not oriented.upright and (not self._turns or (self._turns_if_stuck and found)):
+            turning = self._turning
+            if not oriented.upright and (turning is None or (turning.only_if_stuck and found)):
                 break
             fmap = feasibility_map(heightmap, self.container, oriented, cfg.stability)
             if fmap is None:
@@ -255,6 +254,7 @@ class Packer:
                 buffer_index=buffer_index,
                 yaw_index=yaw_index,
                 weights=cfg.weights,
+                turn_cost=0.0 if oriented.upright or turning is None else turning.cost,
             )
             costs = self._heuristic(shape, oriented, fmap, ctx)
             for ix, iy, cost in top_positions(costs.cost, cfg.top_k):

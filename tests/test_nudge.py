@@ -149,9 +149,9 @@ def test_the_twin_executes_nudged_poses_that_keep_clear_of_walls_and_neighbours(
 
 
 def test_a_lying_placement_gets_the_footprint_of_its_pose() -> None:
-    from planner.rests import SIDE_POSES, quaternion_matrix
+    from planner.rests import QUARTER_TURNS, quaternion_matrix
 
     upright = footprint((box(0.10, 0.05, 0.03),), 0.0, PARAMS)
-    lying = footprint((box(0.10, 0.05, 0.03),), quaternion_matrix(SIDE_POSES[0]), PARAMS)
+    lying = footprint((box(0.10, 0.05, 0.03),), quaternion_matrix(QUARTER_TURNS[0]), PARAMS)
     np.testing.assert_allclose(np.subtract(upright.hi, upright.lo), [0.10, 0.05], atol=1e-9)
     np.testing.assert_allclose(np.subtract(lying.hi, lying.lo), [0.10, 0.03], atol=1e-9)

@@ -17,7 +17,14 @@ from planner.meshgen import TriangleMesh
 from planner.packer import Packer, PackerConfig
 from planner.placement import make_placement
 from planner.rasterize import shape_from_mesh
-from planner.rests import SIDE_POSES, UPRIGHT, quaternion_matrix, resting_poses
+from planner.rests import (
+    QUARTER_TURNS,
+    REST_MARGIN,
+    UPRIGHT,
+    quaternion_matrix,
+    resting_poses,
+    support_margin,
+)
 from sdfpack.cli import main
 from twin.runlog import read_run
 
@@ -32,17 +39,33 @@ def _box(x: float, y: float, z: float) -> TriangleMesh:
     return _mesh(trimesh.creation.box(extents=(x, y, z)))
 
 
-def test_boxes_lie_on_their_sides_round_objects_and_cubes_do_not() -> None:
+def test_boxes_and_cans_lie_on_their_sides_balls_cubes_and_plates_do_not() -> None:
     poses = resting_poses(_box(0.10, 0.05, 0.03), CONTAINER.cell_z)
-    assert poses == (UPRIGHT, *SIDE_POSES)
+    assert poses == (UPRIGHT, QUARTER_TURNS[0], QUARTER_TURNS[2])  # -x and -y: the same
     heights = [np.ptp((_box(0.10, 0.05, 0.03).vertices @ quaternion_matrix(q).T)[:, 2])
                for q in poses]
     np.testing.assert_allclose(heights, [0.03, 0.05, 0.10])
     assert resting_poses(_box(0.05, 0.05, 0.05), CONTAINER.cell_z) == (UPRIGHT,)
-    cylinder = _mesh(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32))
-    assert resting_poses(cylinder, CONTAINER.cell_z) == (UPRIGHT,)
-    # a square-section box has one side pose: both quarter turns give the same height
+    # a can lies on its flank: the bottom 1 cm of a 3 cm radius is a 4.5 cm wide strip
+    can = _mesh(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32))
+    assert len(resting_poses(can, CONTAINER.cell_z)) == 2
+    assert support_margin(can, QUARTER_TURNS[0]) >= REST_MARGIN
+    ball = _mesh(trimesh.creation.icosphere(subdivisions=3, radius=0.04))
+    assert resting_poses(ball, CONTAINER.cell_z) == (UPRIGHT,)  # turned, the same ball
+    # a plate on edge: its bottom layer is a strip 1 cm wide, the centre 5 mm inside it
+    plate = _mesh(trimesh.creation.cylinder(radius=0.05, height=0.01, sections=32))
+    assert support_margin(plate, QUARTER_TURNS[0]) < REST_MARGIN
+    assert resting_poses(plate, CONTAINER.cell_z) == (UPRIGHT,)
+    # a square-section box has one side pose: all four quarter turns give the same block
     assert len(resting_poses(_box(0.04, 0.04, 0.10), CONTAINER.cell_z)) == 2
+
+
+def test_a_cone_rests_on_its_base_not_on_its_tip_or_flank() -> None:
+    """An upright cone's quarter turns rest on a line of the flank and the rim: the bottom
+    layer is a thin sliver the centre of mass lies outside of."""
+    cone = _mesh(trimesh.creation.cone(radius=0.04, height=0.10, sections=32))
+    assert all(support_margin(cone, q) < REST_MARGIN for q in QUARTER_TURNS)
+    assert resting_poses(cone, CONTAINER.cell_z) == (UPRIGHT,)
 
 
 def test_a_lying_placement_poses_the_mesh_on_its_footprint() -> None:
@@ -64,6 +87,33 @@ def test_a_lying_placement_poses_the_mesh_on_its_footprint() -> None:
         q = np.asarray(placement.quaternion)
         assert math.isclose(float(q @ q), 1.0)
         assert ("rest" in placement.to_dict()) == (not oriented.upright)
+
+
+def test_a_lying_placement_pays_the_turn_cost() -> None:
+    """On an empty floor a tall box scores lower lying (the TSDF is smallest near the
+    floor): without the turn cost it lies, with it it stands, and only the lying
+    orientations' score maps carry the "turn" term, of the cost the method names."""
+    from planner.heuristics import TURNING
+
+    mesh = _box(0.05, 0.03, 0.10)
+    shape = shape_from_mesh(mesh, "tall", CONTAINER, rests=resting_poses(mesh, 0.002))
+    floor = np.zeros((CONTAINER.nx, CONTAINER.ny), dtype=np.float32)
+
+    def propose(method: str):
+        return Packer(CONTAINER, PackerConfig(method=method, keep_maps=True)).propose(
+            floor, [shape])
+
+    free, costed = propose("sdf_poses_free"), propose("sdf_poses")
+    assert free.chosen.rest != UPRIGHT and costed.chosen.rest == UPRIGHT
+    assert TURNING["sdf_poses"].cost > costed.chosen.cost - free.chosen.cost > 0
+    for proposal, cost in ((free, 0.0), (costed, TURNING["sdf_poses"].cost)):
+        for score_map in proposal.score_maps:
+            upright = shape.orientations[score_map.yaw_index].upright
+            turn = score_map.terms.get("turn")
+            if upright or cost == 0.0:
+                assert turn is None
+            else:
+                assert np.nanmax(turn) == np.nanmin(turn) == pytest.approx(cost)
 
 
 def _shelf() -> np.ndarray:
@@ -145,6 +195,28 @@ def test_in_physics_lying_placements_come_to_rest_as_planned(
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "sdf_poses" in err and "--mode physics" in err
     assert not (tmp_path / "robot").exists()
+
+
+def test_in_physics_lying_cans_stay_where_planned(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A can laid on its flank (its 1 cm bottom strip holds the centre of mass) does not roll
+    away from its planned place (on the standing ones: no room for another to stand)."""
+    monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
+    folder = tmp_path / "objects"
+    folder.mkdir()
+    trimesh.creation.cylinder(radius=0.03, height=0.10, sections=48).export(folder / "can.obj")
+    (folder / "manifest.json").write_text(json.dumps([
+        {"name": "can", "file": "can.obj", "upright": "as_is", "density": 600}]))
+    out = tmp_path / "run"
+    assert main(["pack", "--method", "sdf_poses", "--mode", "physics", "--no-rehearse",
+                 "--objects", str(folder), "--container", "0.16x0.16x0.17", "--length", "8",
+                 "--out", str(out)]) == 0
+    lying = [s for s in read_run(out).steps if s.get("placement") and "rest" in s["placement"]]
+    assert len(lying) >= 2, "fewer than two cans on their sides"
+    for step in lying:
+        assert step["success"]
+        assert step["execution"]["position_drift"] < 0.01
+        assert step["execution"]["tilt"] < math.radians(5)
 
 
 def test_the_paired_comparison_counts_cases_won_and_lost(
