@@ -43,7 +43,7 @@ class ScoringContext:
         yaw_index: index of the orientation among the object's yaws (First-Fit ordering).
         weights: SDF weights; ``delta`` also weighs the size term of the baselines.
         turn_cost: added to every position's cost (term ``"turn"``) when the orientation
-            lays the object in another resting pose (:attr:`Turning.cost`) [z voxels].
+            lays the object in another resting pose (:attr:`Turning.cost`).
     """
 
     container: ContainerSpec
@@ -308,9 +308,10 @@ class Turning:
     Attributes:
         only_if_stuck: try the other poses only for an object with no feasible upright
             placement; otherwise every pose is scored alike.
-        cost: added to the cost of a placement in another pose [z voxels]: it must beat the
-            best upright one by this much. SDF-Min's TSDF term is lowest for an object
-            lying flat, which spends floor the objects after it need.
+        cost: added to the cost of a placement in another pose, in the cost's own units (one
+            is a z voxel of the height term at ``gamma`` = 1): it must beat the best upright
+            placement by this much. SDF-Min's TSDF term is lowest for an object lying flat,
+            which spends floor the objects after it need.
     """
 
     only_if_stuck: bool = False
@@ -318,7 +319,8 @@ class Turning:
 
 
 TURN_COST = 10.0
-"""``sdf_poses``'s :attr:`Turning.cost` [z voxels] (measured: benchmarks/RESULTS.md)."""
+"""``sdf_poses``'s :attr:`Turning.cost` (chosen on the first 16 YCB sequences, 3 to 40
+tried; benchmarks/RESULTS.md has the ablation without it)."""
 
 TURNING: dict[str, Turning] = {
     "sdf_poses": Turning(cost=TURN_COST),

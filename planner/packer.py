@@ -238,8 +238,8 @@ class Packer:
     ) -> bool:
         cfg = self.config
         found = False
+        turning = self._turning
         for yaw_index, oriented in enumerate(shape.orientations):  # the upright ones first
-            turning = self._turning
             if not oriented.upright and (turning is None or (turning.only_if_stuck and found)):
                 break
             fmap = feasibility_map(heightmap, self.container, oriented, cfg.stability)

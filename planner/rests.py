@@ -3,13 +3,21 @@
 A resting pose is a rotation of the object's upright frame, applied before the yaw about
 the vertical, as a unit quaternion (w, x, y, z). Every object has the upright pose
 :data:`UPRIGHT`. A quarter turn about x or y (:data:`QUARTER_TURNS`) is a resting pose too
-when the object stands in it the way the planner's stability test asks of a placement on
-the floor: the centre of mass lies at least :data:`REST_MARGIN` inside the convex hull of
-the object's bottom layer (its points within :data:`BOTTOM_LAYER` of its lowest point). A
-box lies on any face, a can or a bottle on its side (its flank's bottom strip is several
-centimetres wide), a mug on its side; a bowl on its rim or a flat plate on edge does not.
-A pose that gives the same height and footprint as one before it (a ball turned, a cube
-on another face) is left out: it would only cost planning time.
+when the object stays in it on a flat floor by itself:
+
+- its bottom layer carries it: the centre of mass lies at least :data:`REST_MARGIN` inside
+  the convex hull of the points within :data:`BOTTOM_LAYER` of its lowest point (the layer
+  the planner's stability test counts as contact; its margin there is smaller, 5 mm);
+- it does not tip out of the pose: tilted by :data:`TILT` in any direction, its centre of
+  mass sinks by at most :data:`TIP_SINK` (a tapered cup or a mug on its side sinks
+  millimetres and rolls over; a can or a bottle on its flank is neutral: it stays unless
+  pushed, like an apple standing).
+
+A box lies on any face, a can or a bottle on its flank; a bowl on its rim, a plate on edge or
+a cup on its side do not. Of quarter turns with the same height and footprint (a ball
+turned, a cube on another face, a mug on its left or right side) only the steadiest (the
+one whose centre of mass rises most when tilted) is kept: the others would only cost
+planning time.
 """
 
 from __future__ import annotations
@@ -37,6 +45,13 @@ BOTTOM_LAYER = 0.01
 
 REST_MARGIN = 0.01
 """Smallest distance [m] of the centre of mass inside the bottom layer's convex hull."""
+
+TILT = math.radians(10.0)
+"""Tilt of the stay-in-pose test [rad] (:func:`tilt_rise`)."""
+
+TIP_SINK = 0.0005
+"""Largest sink [m] of the centre of mass under :data:`TILT` of a pose that is kept
+(``objectlib.pose.ROLL_RISE``: what rises less than that rolls)."""
 
 SAME_FOOTPRINT = 0.005
 """Two poses whose footprint extents differ by less than this [m] (and heights by less
@@ -75,21 +90,47 @@ def support_margin(mesh: TriangleMesh, pose: Quaternion,
     return hull_margin(low[:, :2] - centre[:2])
 
 
+def tilt_rise(mesh: TriangleMesh, pose: Quaternion, angle: float = TILT,
+              directions: int = 16) -> float:
+    """Smallest rise [m] of ``mesh``'s centre of mass when, resting in ``pose`` on a flat
+    floor, it is tilted by ``angle`` [rad] about a horizontal axis (``directions`` axes) and
+    set back on the floor. Positive: it falls back into the pose; about 0: it rolls (a can
+    on its flank); negative: it tips out of the pose by itself."""
+    rotation = quaternion_matrix(pose)
+    points = mesh.vertices @ rotation.T - rotation @ mesh.centroid
+    rest = -float(points[:, 2].min())
+    c, s = math.cos(angle), math.sin(angle)
+    phi = np.linspace(0.0, 2.0 * math.pi, directions, endpoint=False)
+    # z rows of the rotations by `angle` about the horizontal axes (cos phi, sin phi, 0)
+    z_rows = np.stack([-np.sin(phi) * s, np.cos(phi) * s, np.full(directions, c)], axis=1)
+    return float((-(points @ z_rows.T).min(axis=0) - rest).min())
+
+
 def resting_poses(mesh: TriangleMesh, cell_z: float) -> tuple[Quaternion, ...]:
-    """The poses ``mesh`` may rest in: :data:`UPRIGHT` first, then each quarter turn of
-    :data:`QUARTER_TURNS` that holds its centre of mass :data:`REST_MARGIN` inside its
-    bottom layer and differs from the poses before it in height (by a z voxel ``cell_z``
-    [m]) or footprint (by :data:`SAME_FOOTPRINT`)."""
-    poses = [UPRIGHT]
-    sizes = [mesh.extents]
-    for pose in QUARTER_TURNS:
+    """The poses ``mesh`` may rest in: :data:`UPRIGHT` first, then, in the order of
+    :data:`QUARTER_TURNS`, each quarter turn that holds its centre of mass
+    :data:`REST_MARGIN` inside its bottom layer and sinks at most :data:`TIP_SINK` when
+    tilted, the steadiest of those with the same height (within a z voxel ``cell_z`` [m])
+    and footprint (within :data:`SAME_FOOTPRINT`), none the same as upright."""
+    def size(pose: Quaternion) -> np.ndarray:
         v = mesh.vertices @ quaternion_matrix(pose).T
-        size = v.max(axis=0) - v.min(axis=0)
-        if any(abs(size[2] - s[2]) < cell_z
-               and np.all(np.abs(np.sort(size[:2]) - np.sort(s[:2])) < SAME_FOOTPRINT)
-               for s in sizes):
+        return v.max(axis=0) - v.min(axis=0)
+
+    def same(a: np.ndarray, b: np.ndarray) -> bool:
+        return abs(a[2] - b[2]) < cell_z and bool(
+            np.all(np.abs(np.sort(a[:2]) - np.sort(b[:2])) < SAME_FOOTPRINT))
+
+    upright = size(UPRIGHT)
+    candidates = []  # (rise, order, pose, size) of the quarter turns an object stays in
+    for order, pose in enumerate(QUARTER_TURNS):
+        extent = size(pose)
+        if same(extent, upright) or support_margin(mesh, pose) < REST_MARGIN:
             continue
-        if support_margin(mesh, pose) >= REST_MARGIN:
-            poses.append(pose)
-            sizes.append(size)
-    return tuple(poses)
+        rise = tilt_rise(mesh, pose)
+        if rise >= -TIP_SINK:
+            candidates.append((rise, order, pose, extent))
+    kept: list[tuple[int, Quaternion, np.ndarray]] = []
+    for _, order, pose, extent in sorted(candidates, key=lambda c: (-c[0], c[1])):
+        if not any(same(extent, other) for _, _, other in kept):
+            kept.append((order, pose, extent))
+    return (UPRIGHT, *(pose for _, pose, _ in sorted(kept, key=lambda k: k[0])))

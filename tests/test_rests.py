@@ -20,10 +20,12 @@ from planner.rasterize import shape_from_mesh
 from planner.rests import (
     QUARTER_TURNS,
     REST_MARGIN,
+    TIP_SINK,
     UPRIGHT,
     quaternion_matrix,
     resting_poses,
     support_margin,
+    tilt_rise,
 )
 from sdfpack.cli import main
 from twin.runlog import read_run
@@ -51,7 +53,7 @@ def test_boxes_and_cans_lie_on_their_sides_balls_cubes_and_plates_do_not() -> No
     assert len(resting_poses(can, CONTAINER.cell_z)) == 2
     assert support_margin(can, QUARTER_TURNS[0]) >= REST_MARGIN
     ball = _mesh(trimesh.creation.icosphere(subdivisions=3, radius=0.04))
-    assert resting_poses(ball, CONTAINER.cell_z) == (UPRIGHT,)  # turned, the same ball
+    assert resting_poses(ball, CONTAINER.cell_z) == (UPRIGHT,)  # turned, the same block
     # a plate on edge: its bottom layer is a strip 1 cm wide, the centre 5 mm inside it
     plate = _mesh(trimesh.creation.cylinder(radius=0.05, height=0.01, sections=32))
     assert support_margin(plate, QUARTER_TURNS[0]) < REST_MARGIN
@@ -66,6 +68,31 @@ def test_a_cone_rests_on_its_base_not_on_its_tip_or_flank() -> None:
     cone = _mesh(trimesh.creation.cone(radius=0.04, height=0.10, sections=32))
     assert all(support_margin(cone, q) < REST_MARGIN for q in QUARTER_TURNS)
     assert resting_poses(cone, CONTAINER.cell_z) == (UPRIGHT,)
+
+
+def test_a_tapered_cup_on_its_side_tips_over_a_can_stays() -> None:
+    """A tumbler (4 cm radius at the rim, 2.5 cm at the foot) laid on its side has a broad
+    bottom strip, but tilted it sinks by millimetres: it rolls onto its flank and away. A
+    can is neutral there (it stays unless pushed); a box rises (it falls back)."""
+    angles = np.linspace(0.0, 2 * np.pi, 48, endpoint=False)
+    rings = [np.column_stack([r * np.cos(angles), r * np.sin(angles), np.full(48, z)])
+             for r, z in ((0.025, 0.0), (0.04, 0.10))]
+    hull = trimesh.convex.convex_hull(np.concatenate(rings))
+    vertices, faces = trimesh.remesh.subdivide_to_size(hull.vertices, hull.faces, 0.005)
+    tumbler = TriangleMesh(np.asarray(vertices), np.asarray(faces))
+    assert support_margin(tumbler, QUARTER_TURNS[0]) >= REST_MARGIN  # the strip holds it
+    assert tilt_rise(tumbler, QUARTER_TURNS[0]) < -TIP_SINK  # but it tips out of the pose
+    assert resting_poses(tumbler, CONTAINER.cell_z) == (UPRIGHT,)
+    can = _mesh(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32))
+    assert abs(tilt_rise(can, QUARTER_TURNS[0])) < TIP_SINK
+    assert tilt_rise(_box(0.10, 0.05, 0.03), QUARTER_TURNS[0]) > 0.002
+
+
+def test_the_bottom_layer_is_the_stability_tests() -> None:
+    from planner.feasibility import StabilityParams
+    from planner.rests import BOTTOM_LAYER
+
+    assert StabilityParams().bottom_layer == BOTTOM_LAYER
 
 
 def test_a_lying_placement_poses_the_mesh_on_its_footprint() -> None:
