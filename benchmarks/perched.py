@@ -99,7 +99,7 @@ def classify_runs(runs: list[Path], objects: str) -> None:
             record = run["objects"][name]
             shape = loaded[key][name].planner_shape(container, tuple(record["yaws"]),
                                                     clearance=clearance,
-                                                    rests=bool(record.get("resting_poses")))
+                                                    rests=record.get("resting_poses", ()))
             oriented = shape.orientations[placement["yaw_index"]]
             fmap = feasibility_map(arrays["heightmap_before"], container, oriented)
             rows.append({"run": run_dir.name, "step": index, "object": placement["object_name"],

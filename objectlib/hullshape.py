@@ -57,16 +57,21 @@ def shape_from_hulls(hulls: Sequence[TriangleMesh], name: str, container: Contai
 def object_shape(name: str, mesh: TriangleMesh, hulls: Sequence[TriangleMesh],
                  container: ContainerSpec, yaws: Sequence[float] = DEFAULT_YAWS,
                  metadata: dict | None = None, clearance: float = 0.0,
-                 rests: bool = False) -> ObjectShape:
+                 rests: bool | Sequence[Quaternion] = False) -> ObjectShape:
     """The planner shape of an object: from its ``hulls``, or from ``mesh`` if it has none.
-    With ``rests`` it also gets the resting poses besides the upright one that ``mesh``
-    has (:func:`planner.rests.resting_poses`).
+    With ``rests`` True it also gets the resting poses besides the upright one that ``mesh``
+    has (:func:`planner.rests.resting_poses`); a sequence of poses names them (a run's
+    record of what it planned with: the rule may have changed since), upright or not.
 
     Raises:
         planner.errors.InvalidInputError: unusable geometry.
         planner.errors.ObjectTooLargeError: the object fits the container at no yaw.
     """
-    poses = resting_poses(mesh, container.cell_z) if rests else (UPRIGHT,)
+    if isinstance(rests, bool):
+        poses = resting_poses(mesh, container.cell_z) if rests else (UPRIGHT,)
+    else:
+        poses = (UPRIGHT, *dict.fromkeys(tuple(float(v) for v in q) for q in rests
+                                         if tuple(q) != UPRIGHT))
     if not hulls:
         return shape_from_mesh(mesh, name, container, yaws, metadata=metadata,
                                clearance=clearance, rests=poses)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,7 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.meshgen import TriangleMesh
+from planner.rests import Quaternion
 from planner.shapes import DEFAULT_YAWS, ObjectShape
 
 PIPELINE_VERSION = "objectlib-5"
@@ -195,9 +197,11 @@ class ProcessedObject:
     warnings: tuple[str, ...] = ()
 
     def planner_shape(self, container: ContainerSpec, yaws: tuple[float, ...] = DEFAULT_YAWS,
-                      clearance: float = 0.0, rests: bool = False) -> ObjectShape:
+                      clearance: float = 0.0,
+                      rests: bool | Sequence[Quaternion] = False) -> ObjectShape:
         """The planner shape for ``container``'s grid, ``yaws`` and footprint ``clearance``;
-        with ``rests`` also in the resting poses besides the upright one.
+        with ``rests`` also in the resting poses besides the upright one (True: the ones
+        :func:`planner.rests.resting_poses` finds; or these poses).
 
         The stored shape if it matches, else one rasterised again from the collision hulls
         (from ``mesh`` if there are none), see :mod:`objectlib.hullshape`.

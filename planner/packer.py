@@ -29,6 +29,7 @@ from planner.heuristics import (
     get_heuristic,
 )
 from planner.placement import Placement, make_placement, top_positions
+from planner.rests import UPRIGHT, Quaternion
 from planner.shapes import ObjectShape
 
 ORDERS: tuple[str, ...] = ("fixed", "decreasing", "controllable")
@@ -94,6 +95,7 @@ class ScoreMap:
         cost: ``float32[X', Y']`` objective, ``+inf`` where infeasible.
         z: ``float32[X', Y']`` placement height in [m].
         terms: named parts of the objective, ``float32[X', Y']`` (NaN where infeasible).
+        rest: the resting pose applied before the yaw (:mod:`planner.rests`).
     """
 
     buffer_index: int
@@ -103,6 +105,7 @@ class ScoreMap:
     cost: np.ndarray
     z: np.ndarray
     terms: dict[str, np.ndarray]
+    rest: Quaternion = UPRIGHT
 
 
 @dataclass(frozen=True)
@@ -139,7 +142,9 @@ class Proposal:
         """JSON records of the score maps (key, object, yaw, terms) that :meth:`map_arrays`
         names."""
         return [{"key": f"b{m.buffer_index}_r{m.yaw_index}", "object": m.object_name,
-                 "yaw": m.yaw, "terms": sorted(m.terms)} for m in self.score_maps]
+                 "yaw": m.yaw, "terms": sorted(m.terms),
+                 **({} if m.rest == UPRIGHT else {"rest": list(m.rest)})}
+                for m in self.score_maps]
 
 
 class Packer:
@@ -270,6 +275,7 @@ class Packer:
                         cost=costs.cost.astype(np.float32),
                         z=fmap.z.astype(np.float32),
                         terms={k: v.astype(np.float32) for k, v in costs.terms.items()},
+                        rest=oriented.rest,
                     )
                 )
         return found

@@ -106,8 +106,8 @@ def _meta(
             "volume": s.volume,
             "extents": list(s.extents),
             "yaws": [o.yaw for o in s.orientations if o.upright],
-            **({"resting_poses": sorted({tuple(o.rest) for o in s.orientations
-                                         if not o.upright})}
+            **({"resting_poses": [list(q) for q in dict.fromkeys(
+                o.rest for o in s.orientations if not o.upright)]}
                if not all(o.upright for o in s.orientations) else {}),
             **s.metadata,
         }

@@ -193,7 +193,7 @@ def shape_like(obj, container: ContainerSpec, base: ObjectShape,
     yaws and resting poses of ``base`` and its metadata, ``clearance`` [m] of slack."""
     shape = obj.planner_shape(container, tuple(o.yaw for o in base.orientations if o.upright),
                               clearance=clearance,
-                              rests=not all(o.upright for o in base.orientations))
+                              rests=tuple(dict.fromkeys(o.rest for o in base.orientations)))
     return replace(shape, metadata={**shape.metadata, **base.metadata})
 
 

@@ -143,6 +143,21 @@ def test_a_lying_placement_pays_the_turn_cost() -> None:
                 assert np.nanmax(turn) == np.nanmin(turn) == pytest.approx(cost)
 
 
+def test_score_map_records_and_the_viewer_name_lying_maps() -> None:
+    from web.scoremap import map_choices
+
+    mesh = _box(0.05, 0.03, 0.10)
+    shape = shape_from_mesh(mesh, "tall", CONTAINER, rests=resting_poses(mesh, 0.002))
+    proposal = Packer(CONTAINER, PackerConfig(method="sdf_poses", keep_maps=True)).propose(
+        np.zeros((CONTAINER.nx, CONTAINER.ny), dtype=np.float32), [shape])
+    records = proposal.map_records()
+    lying = [shape.orientations[int(r["key"].split("_r")[1])].rest for r in records
+             if "rest" in r]
+    assert len(lying) == 8 and UPRIGHT not in lying and len(records) == 12
+    labels = [label for label, _ in map_choices({"maps": records})]
+    assert sum(label.endswith("lying") for label in labels) == 8
+
+
 def _shelf() -> np.ndarray:
     """A floor raised to 8 cm: a 10 cm upright box no longer fits under the 12 cm top."""
     return np.full((CONTAINER.nx, CONTAINER.ny), 0.08, dtype=np.float32)
@@ -289,4 +304,27 @@ def test_a_run_records_its_objects_resting_poses(tmp_path: Path) -> None:
     objects = read_run(out).run["objects"]
     lying = [name for name, record in objects.items() if "resting_poses" in record]
     assert lying and all(len(objects[n]["yaws"]) == 4 for n in objects)
-    assert all(len(objects[n]["resting_poses"]) in (1, 2) for n in lying)
+    assert all(len(objects[n]["resting_poses"]) in (1, 2, 3, 4) for n in lying)
+
+
+def test_a_shape_rebuilt_from_a_runs_record_has_its_orientations(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The record lists the poses in planning order, and a shape built from it has the
+    orientations the run's yaw indices name, whatever today's rule says."""
+    from sdfpack.objects import load_object_set
+
+    monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
+    loaded = load_object_set(str(_tall_boxes(tmp_path / "objects")), CONTAINER, rests=True)
+    base = loaded.shapes["tall"]
+    out = tmp_path / "run"
+    assert main(["pack", "--method", "sdf_poses", "--objects", str(tmp_path / "objects"),
+                 "--container", "0.16x0.16x0.12", "--length", "4", "--out", str(out)]) == 0
+    record = read_run(out).run["objects"]["tall"]
+    assert [tuple(q) for q in record["resting_poses"]] == list(
+        dict.fromkeys(o.rest for o in base.orientations if not o.upright))
+    obj = loaded.objects["tall"]
+    again = obj.planner_shape(CONTAINER, tuple(record["yaws"]), rests=record["resting_poses"])
+    assert [(o.yaw, o.rest) for o in again.orientations] == \
+        [(o.yaw, o.rest) for o in base.orientations]
+    one = obj.planner_shape(CONTAINER, tuple(record["yaws"]), rests=record["resting_poses"][1:])
+    assert len(one.orientations) == 8  # the poses named, not the rule's

@@ -157,12 +157,18 @@ class ScoresPanel:
                      and m["key"].endswith(f"_r{p['yaw_index']}") else None for m in maps]
             image.image = heatmap_rgb([values[m["key"]] for m in maps], grid, marks, vrange)
             chosen = " (chosen)" if p.get("buffer_index") == slot else ""
-            yaws = ", ".join(f"{np.degrees(m['yaw']):.0f}°" for m in maps)
-            image.label = f"b{slot} {maps[0]['object']}{chosen} — yaw {yaws}"
+            poses = ", ".join(pose_text(m).removeprefix("yaw ") for m in maps)
+            image.label = f"b{slot} {maps[0]['object']}{chosen} — yaw {poses}"
             image.visible = True
         self.legend.content = (
             f"**{term}**: {vrange[0]:.3g} (purple) … {vrange[1]:.3g} (yellow); "
             "grey = infeasible, red = chosen")
+
+
+def pose_text(record: dict) -> str:
+    """``"yaw 90°"``, or ``"yaw 90° lying"`` for a map of another resting pose (its record
+    names the ``rest`` quaternion)."""
+    return f"yaw {np.degrees(record['yaw']):.0f}°" + (" lying" if record.get("rest") else "")
 
 
 def term_map(arrays: dict[str, np.ndarray], term: str, key: str) -> np.ndarray | None:

@@ -14,7 +14,7 @@ import numpy as np
 import viser
 
 from web.images import colour_bar_rgb, score_map_rgb
-from web.panels import term_map
+from web.panels import pose_text, term_map
 
 WINDOW_SIZE = (600, 820)  # [CSS px] width and height of the floating window
 
@@ -26,8 +26,7 @@ def map_choices(step: dict) -> list[tuple[str, dict]]:
     for m in step.get("maps", []):
         slot = int(m["key"].split("_")[0][1:])
         chosen = p.get("buffer_index") == slot and m["key"].endswith(f"_r{p.get('yaw_index')}")
-        label = f"b{slot} {m['object']} yaw {np.degrees(m['yaw']):.0f}°" + \
-            (" (chosen)" if chosen else "")
+        label = f"b{slot} {m['object']} {pose_text(m)}" + (" (chosen)" if chosen else "")
         out.append((label, {**m, "slot": slot, "chosen": chosen}))
     out.sort(key=lambda item: not item[1]["chosen"])
     return out
