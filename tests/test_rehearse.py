@@ -427,17 +427,32 @@ def test_the_browser_shows_a_rehearsal_with_its_real_point_cloud(planned: Path,
         app.select_step(0)
         cloud = app.scene._real_cloud
         assert cloud is not None and len(cloud.points) > 10_000
+        def shot() -> np.ndarray:
+            return np.asarray(Image.open(io.BytesIO(page.screenshot(timeout=60_000)))
+                              .convert("RGB"), dtype=np.int16)
+
+        def still(timeout: float = 60.0) -> np.ndarray:
+            """A screenshot once three in a row, 0.5 s apart, agree (all has arrived)."""
+            last, same, end = shot(), 1, time.monotonic() + timeout
+            while same < 3 and time.monotonic() < end:
+                time.sleep(0.5)
+                now = shot()
+                same, last = (same + 1 if np.array_equal(now, last) else 1), now
+            return last
+
+        def changed_share(a: np.ndarray, b: np.ndarray) -> float:
+            return float((np.abs(a - b).max(axis=2) > 24).mean())
+
         with open_page(app.url) as page:
             time.sleep(4.0)  # meshes and points arrive, the first frames render
-            shown = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB"),
-                               dtype=np.int16)
+            shown = still()
             with app.server.atomic():
                 app.scene.show_cloud(None)
-            time.sleep(2.0)
-            hidden = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB"),
-                                dtype=np.int16)
+            end, share = time.monotonic() + 60.0, 0.0
+            while share <= 0.01 and time.monotonic() < end:  # the points go
+                time.sleep(0.5)
+                share = changed_share(shown, shot())
         assert shown.std() > 10, "the canvas looks empty"
-        changed = np.abs(shown - hidden).max(axis=2) > 24
-        assert changed.mean() > 0.01, changed.mean()
+        assert share > 0.01, share
     finally:
         app.stop()

@@ -218,7 +218,7 @@ def test_browser_sliders_drive_the_server(app: ReplayApp, tmp_path: Path) -> Non
         assert _wait(lambda: sliders.nth(0).get_attribute("aria-valuenow") == str(last))
         close = page.locator(".mantine-Notification-closeButton")
         if close.count():
-            close.first.click()
+            close.first.click(timeout=60_000)  # a busy machine's software WebGL is slow
         time.sleep(2.0)  # meshes and images arrive, the first frames render
         final = page.screenshot(path=str(artefacts / "final.png"))
 

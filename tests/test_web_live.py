@@ -188,7 +188,8 @@ def test_browser_never_shows_a_half_written_step(run_dir: Path, tmp_path: Path) 
 def _canvas_shot(page) -> np.ndarray:
     from PIL import Image
 
-    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot()))
+    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot(
+        timeout=SHOWN_WITHIN * 1000)))
                       .convert("RGB"), dtype=np.int16)
 
 
@@ -319,7 +320,7 @@ def test_browser_opens_a_score_map_large(shown: tuple[ReplayApp, object]) -> Non
         step = max(i for i, s in enumerate(viewer.run.steps) if s.get("placement"))
         viewer.select_step(step)
         placement = viewer.run.steps[step]["placement"]
-        page.get_by_role("button", name="Open large").click()
+        page.get_by_role("button", name="Open large").click(timeout=SHOWN_WITHIN * 1000)
         assert _wait(lambda: viewer.score_window is not None
                      and viewer.score_window.shown is not None, timeout=SHOWN_WITHIN)
         drawn = viewer.score_window.shown
