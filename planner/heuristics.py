@@ -296,10 +296,6 @@ HEURISTICS: dict[str, HeuristicFn] = {
 }
 """Placement heuristics by name. Genetic-DBL (an order search) lives in planner.genetic."""
 
-NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", "sdf_poses", "sdf_poses_free",
-                        "sdf_poses_fallback"})
-
-
 @dataclass(frozen=True)
 class Turning:
     """How a method uses an object's resting poses besides the upright one
@@ -333,6 +329,9 @@ cost; other poses only when stuck)."""
 
 TURNING_METHODS = frozenset(TURNING)
 """Methods whose shapes need the resting poses besides the upright one."""
+
+NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", *TURNING})
+"""Methods whose score reads the TSDF (every turning method is SDF-Min)."""
 
 
 def turns_objects(methods: Iterable[str]) -> bool:
