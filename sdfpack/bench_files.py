@@ -58,6 +58,10 @@ def _check_value(path: Path, where: str, kind: str, value: Any) -> None:
                                           not all(_is_real(v) for v in value)):
         raise InputFileError(path, f"{where}: must be a list of numbers, got "
                                        f"{shown(value)}")
+    elif kind == "tuple[bool, ...]" and (not isinstance(value, list) or
+                                         not all(isinstance(v, bool) for v in value)):
+        raise InputFileError(path, f"{where}: must be a list of true/false, got "
+                                   f"{shown(value)}")
 
 
 def check_fields(path: Path, data: Any, record_type: type, prefix: str = "",
@@ -67,8 +71,9 @@ def check_fields(path: Path, data: Any, record_type: type, prefix: str = "",
     Args:
         path: the file (for the message).
         data: the decoded JSON object.
-        record_type: the dataclass whose ``int``, ``float``, ``str`` and
-            ``tuple[float, ...]`` fields ``data`` must hold (other fields: the caller's).
+        record_type: the dataclass whose ``int``, ``float``, ``str``,
+            ``tuple[float, ...]`` and ``tuple[bool, ...]`` fields ``data`` must hold
+            (other fields: the caller's).
         prefix: dotted place of ``data`` in the file (``"twin."``).
         skip: fields checked by the caller.
         optional: fields that may be missing besides those with defaults.

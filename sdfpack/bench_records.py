@@ -25,8 +25,10 @@ from sdfpack.bench_files import MAX_BENCH_JSON_BYTES, check_fields
 RECORD_FORMAT = 1
 """Version of the case record layout (twin records add ``mode`` and ``twin``)."""
 
-_TWIN_SERIES = ("drifts", "tilts", "step_volumes")
+_TWIN_SERIES = ("drifts", "tilts", "step_volumes", "lying")
 """Per-placement or per-step lists of :class:`TwinMetrics` (kept out of the CSV)."""
+_FLAG_SERIES = ("lying",)
+"""Of :data:`_TWIN_SERIES`, the lists of booleans."""
 _ADDED_LATER = {"tilt_p95": math.nan, "failed_picks": 0, "unreachable": 0, "wall_hits": 0}
 """Values of the :class:`TwinMetrics` fields that records of the same format written before
 them lack (read as unknown/none)."""
@@ -58,6 +60,8 @@ class TwinMetrics:
         drifts: position drift of every executed placement [m].
         tilts: tilt of every executed placement [rad].
         step_volumes: volume of the objects in the container after every decision [m^3].
+        lying: whether every executed placement laid its object down (a resting pose other
+            than upright; empty in records written before it was kept).
     """
 
     placements: int
@@ -84,6 +88,7 @@ class TwinMetrics:
     drifts: tuple[float, ...] = ()
     tilts: tuple[float, ...] = ()
     step_volumes: tuple[float, ...] = ()
+    lying: tuple[bool, ...] = ()
 
     def to_dict(self) -> dict:
         """JSON-ready form (NaN stays NaN: Python's JSON writes and reads it)."""
@@ -102,7 +107,8 @@ class TwinMetrics:
         names = {f.name for f in fields(cls)}
         values = {**_ADDED_LATER, **{k: v for k, v in data.items() if k in names}}
         for name in _TWIN_SERIES:
-            values[name] = tuple(float(v) for v in values.get(name, ()))
+            kind = bool if name in _FLAG_SERIES else float
+            values[name] = tuple(kind(v) for v in values.get(name, ()))
         return cls(**values)
 
 

@@ -30,6 +30,7 @@ from planner.episode import StepRecord, run_episode
 from planner.errors import InvalidInputError
 from planner.metrics import PackingMetrics, compute_metrics
 from planner.packer import PackerConfig
+from planner.rests import UPRIGHT
 from planner.shapes import ObjectShape
 from sdfpack.bench_args import GENETIC_GENERATIONS, GENETIC_POPULATION
 from sdfpack.bench_records import CaseRecord, TwinMetrics
@@ -156,7 +157,8 @@ class TwinWorker:
                 info = record.outcome.info
                 for key, value in info.get("timings", {}).items():
                     totals[key] += value
-                steps.append(info)
+                lying = record.placement is not None and record.placement.rest != UPRIGHT
+                steps.append({**info, "lying": lying})
             step_volumes.append(inside_volume())
 
         episode_start = time.perf_counter()
@@ -187,6 +189,7 @@ def _twin_metrics(steps: list[dict], totals: Counter[str], step_volumes: list[fl
     executed = [s for s in steps if "position_drift" in s]
     drifts = tuple(float(s["position_drift"]) for s in executed)
     tilts = tuple(float(s["tilt"]) for s in executed)
+    lying = tuple(bool(s.get("lying", False)) for s in executed)
     realised = sum(d <= DRIFT_LIMIT and math.degrees(t) <= TILT_LIMIT_DEG
                    for d, t in zip(drifts, tilts, strict=True))
     set_aside = sum(bool(s.get("set_aside")) for s in steps)
@@ -213,7 +216,7 @@ def _twin_metrics(steps: list[dict], totals: Counter[str], step_volumes: list[fl
         time_other=float(sum(v for k, v in totals.items() if k not in known)),
         time_per_decision=episode_time / decisions if decisions else math.nan,
         episode_time=float(episode_time), cell_build_time=float(build_time),
-        drifts=drifts, tilts=tilts, step_volumes=tuple(step_volumes),
+        drifts=drifts, tilts=tilts, step_volumes=tuple(step_volumes), lying=lying,
     )
 
 
