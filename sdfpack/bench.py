@@ -81,7 +81,7 @@ def run_bench(args: argparse.Namespace, console: Console | None = None) -> int:
         ctx, tasks, _ = prepare_run(settings, console)
     except (PlannerError, ValueError, OSError) as exc:
         return _fail(exc)
-    pending = pending_tasks(settings.out, tasks)
+    pending = pending_tasks(settings.out, tasks, rerun_stale=settings.stale == "rerun")
     for folder in [settings.out, *settings.out.glob("cases/*/*")]:  # a killed run's leftovers
         remove_stale_temporaries(folder)
     LOG.info("%d tasks (%s; orders %s; mode %s), %d already done, %d to run with %d "

@@ -26,6 +26,8 @@ DEFAULT_METHODS = "sdf,hm,mta,dblf,first_fit,random,genetic_dblf"
 MODES: tuple[str, ...] = ("geometric", "physics", "robot")
 SCANS: tuple[str, ...] = ("render", "exact")
 BACKENDS: tuple[str, ...] = ("process", "ray")
+STALE_CHOICES: tuple[str, ...] = ("refuse", "rerun", "keep")
+"""What a resumed run does with records of another build (:mod:`sdfpack.bench_build`)."""
 DEFAULT_CASES = 100
 
 
@@ -71,6 +73,10 @@ def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--genetic-cases", type=int, default=None,
                         help="run genetic_dblf on only the first N cases (default: all)")
     parser.add_argument("--out", type=Path, required=True, help="benchmark output directory")
+    parser.add_argument("--stale", default="refuse", choices=STALE_CHOICES,
+                        help="records in --out made by another build of the planner, twin or "
+                             "object library: refuse to resume (default), rerun those cases, "
+                             "or keep them")
     parser.add_argument("--report-only", action="store_true",
                         help="only rebuild results.csv and RESULTS.md from the records in --out")
 
@@ -97,6 +103,7 @@ class BenchSettings:
     backend: str = "process"
     ray_address: str | None = None
     case_timeout: float | None = None
+    stale: str = "refuse"
 
 
 def _split(text: str) -> list[str]:
@@ -164,7 +171,7 @@ def settings_from_args(args: argparse.Namespace) -> BenchSettings:
         sequences=args.sequences, seed=args.seed, length=args.length, workers=args.workers,
         genetic_cases=args.genetic_cases, out=args.out, scan=scan,
         rehearse=getattr(args, "rehearse", True), backend=backend, ray_address=address,
-        case_timeout=timeout,
+        case_timeout=timeout, stale=getattr(args, "stale", "refuse"),
     )
 
 

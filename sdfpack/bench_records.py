@@ -136,6 +136,8 @@ class CaseRecord:
         mode: ``geometric``, ``physics`` or ``robot``.
         twin: the twin's figures (physics and robot modes), else None; in the JSON form
             under ``twin``, in the CSV flat after the rest.
+        build: digest of the code that ran the case (:func:`sdfpack.bench_build.source_build`;
+            empty in records written before builds were kept).
     """
 
     method: str
@@ -149,6 +151,7 @@ class CaseRecord:
     format: int = RECORD_FORMAT
     mode: str = "geometric"
     twin: TwinMetrics | None = None
+    build: str = ""
 
     def to_dict(self) -> dict:
         """JSON-ready flat form."""

@@ -25,8 +25,9 @@ from sdfpack.bench_args import (
     GENETIC_POPULATION,
     BenchSettings,
 )
+from sdfpack.bench_build import describe_records, source_build, stale_records
 from sdfpack.bench_files import load_config, load_retried
-from sdfpack.bench_records import load_records, record_path, write_atomic
+from sdfpack.bench_records import CaseRecord, load_record, load_records, record_path, write_atomic
 from sdfpack.bench_tasks import Task, WorkerContext, plan_tasks
 from sdfpack.bench_twin import TwinOptions
 from sdfpack.objects import load_object_set
@@ -151,6 +152,20 @@ def _check_resume(out: Path, config: dict, sequences: SequenceSet) -> SequenceSe
     return old_set if len(old_set.sequences) > len(sequences.sequences) else sequences
 
 
+def _check_builds(settings: BenchSettings, records: Sequence[CaseRecord]) -> None:
+    """Refuses (``--stale refuse``) to resume over records another build made.
+
+    Raises:
+        InvalidInputError: such records exist and ``settings.stale`` is ``refuse``.
+    """
+    stale = stale_records(records, source_build())
+    if stale and settings.stale == "refuse":
+        raise InvalidInputError(
+            f"'{settings.out}' holds {len(stale)} case records of another build of the "
+            f"planner, twin or object library ({describe_records(stale)}); pass --stale rerun "
+            f"to run them again, --stale keep to keep them, or use another --out")
+
+
 def prepare_run(settings: BenchSettings,
                 console: Console) -> tuple[WorkerContext, list[Task], list[str]]:
     """Loads the objects and sequences, plans the tasks and writes ``sequences.json`` and
@@ -180,7 +195,8 @@ def prepare_run(settings: BenchSettings,
                      "best order with DBLF in fixed order.")
     config = _config(settings, loaded.shapes, sequences, notes, loaded.warnings)
     stored = _check_resume(settings.out, config, sequences)
-    load_records(settings.out)  # a damaged record or retry list fails before any case runs
+    # a damaged record or retry list, or records of another build, fail before any case runs
+    _check_builds(settings, load_records(settings.out))
     load_retried(settings.out)
     if settings.mode != "geometric":
         _prepare_hulls(settings, stored, console)
@@ -191,6 +207,13 @@ def prepare_run(settings: BenchSettings,
     return ctx, tasks, notes
 
 
-def pending_tasks(out: Path, tasks: Iterable[Task]) -> list[Task]:
-    """The tasks that have no record under ``out`` yet."""
-    return [t for t in tasks if not record_path(out, t.order, t.method, t.case).is_file()]
+def pending_tasks(out: Path, tasks: Iterable[Task], rerun_stale: bool = False) -> list[Task]:
+    """The tasks that have no record under ``out`` yet, and with ``rerun_stale`` those whose
+    record another build made (:mod:`sdfpack.bench_build`; the new record replaces it)."""
+    build = source_build()
+    pending = []
+    for task in tasks:
+        path = record_path(out, task.order, task.method, task.case)
+        if not path.is_file() or (rerun_stale and load_record(path).build != build):
+            pending.append(task)
+    return pending

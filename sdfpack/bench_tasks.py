@@ -21,6 +21,7 @@ from sdfpack.bench_args import (
     BenchSettings,
     case_seed,
 )
+from sdfpack.bench_build import source_build
 from sdfpack.bench_records import CaseRecord
 from sdfpack.bench_twin import TwinOptions
 from sdfpack.objects import load_object_set
@@ -95,7 +96,7 @@ def _record(task: Task, buffer: int, objects: int, result: EpisodeResult,
     return CaseRecord(
         method=task.method, order=task.order, buffer=buffer, case=task.case, objects=objects,
         metrics=result.metrics, wall_time=wall_time,
-        plan_times=tuple(float(s.plan_time) for s in result.steps),
+        plan_times=tuple(float(s.plan_time) for s in result.steps), build=source_build(),
     )
 
 

@@ -33,6 +33,7 @@ from planner.packer import PackerConfig
 from planner.rests import UPRIGHT
 from planner.shapes import ObjectShape
 from sdfpack.bench_args import GENETIC_GENERATIONS, GENETIC_POPULATION
+from sdfpack.bench_build import source_build
 from sdfpack.bench_records import CaseRecord, TwinMetrics
 from sdfpack.objects import set_entries
 from sdfpack.twin_setup import shape_like
@@ -250,7 +251,8 @@ def run_twin_case(worker: TwinWorker, method: str, order: str, buffer: int, case
                           / max(metrics.count, 1))
     return CaseRecord(method=method, order=order, buffer=buffer, case=case, objects=len(names),
                       metrics=metrics, wall_time=time.perf_counter() - start,
-                      plan_times=plan_times, mode=worker.options.mode, twin=twin)
+                      plan_times=plan_times, mode=worker.options.mode, twin=twin,
+                      build=source_build())
 
 
 def genetic_order(names: Sequence[str], steps: Sequence[StepRecord]) -> list[str]:

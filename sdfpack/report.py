@@ -17,6 +17,7 @@ from rich.console import Console
 from rich.table import Table
 
 from planner.heuristics import METHOD_LABELS
+from sdfpack.bench_build import build_counts
 from sdfpack.bench_plots import PLOTS_DIR, write_plots
 from sdfpack.bench_records import CaseRecord, load_records, write_atomic, write_csv
 from sdfpack.bench_stats import (
@@ -228,6 +229,10 @@ def build_report(out: Path, console: Console | None = None,
     config_path = out / "config.json"
     config = json.loads(config_path.read_text()) if config_path.is_file() else None
     all_notes = list((config or {}).get("notes", [])) + [n for n in notes if n]
+    builds = build_counts(records)
+    if len(builds) > 1:
+        all_notes.append("The records come from several builds of the code (digest: cases): "
+                         + ", ".join(f"{b}: {n}" for b, n in sorted(builds.items())) + ".")
     write_csv(out, records)
     plots = write_plots(out, records)
     path = out / "RESULTS.md"

@@ -18,6 +18,7 @@ from rich.console import Console
 from planner.metrics import PackingMetrics
 from sdfpack.bench import run_bench
 from sdfpack.bench_args import GENETIC, BenchSettings, add_bench_arguments
+from sdfpack.bench_build import source_build
 from sdfpack.bench_records import CaseRecord
 from sdfpack.bench_stats import mean_ci, summarize, t_quantile_975
 from sdfpack.bench_tasks import plan_tasks
@@ -119,14 +120,19 @@ def test_two_workers_give_the_same_results(boxes: Path, serial_run: Path,
         assert rec["count"] == serial[key]["count"]
 
 
-def test_resume_skips_existing_cases(boxes: Path, serial_run: Path, tmp_path: Path) -> None:
-    for path in serial_run.iterdir():  # copy the finished run
+def _copy_run(run: Path, target_dir: Path) -> None:
+    """Copies a finished run's files and case records."""
+    for path in run.iterdir():
         if path.is_file():
-            (tmp_path / path.name).write_bytes(path.read_bytes())
-    for path in (serial_run / "cases").glob("*/*/*.json"):
-        target = tmp_path / path.relative_to(serial_run)
+            (target_dir / path.name).write_bytes(path.read_bytes())
+    for path in (run / "cases").glob("*/*/*.json"):
+        target = target_dir / path.relative_to(run)
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes(path.read_bytes())
+
+
+def test_resume_skips_existing_cases(boxes: Path, serial_run: Path, tmp_path: Path) -> None:
+    _copy_run(serial_run, tmp_path)
     kept = tmp_path / "cases" / "fixed" / "sdf" / "0000.json"
     marked = json.loads(kept.read_text()) | {"packed_volume": 1.0}
     kept.write_text(json.dumps(marked))
@@ -142,6 +148,34 @@ def test_resume_skips_existing_cases(boxes: Path, serial_run: Path, tmp_path: Pa
     assert removed.is_file()
     with (tmp_path / "results.csv").open() as handle:
         assert len(list(csv.DictReader(handle))) == 8
+
+
+def test_records_carry_the_build_and_resume_refuses_another(
+        boxes: Path, serial_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert {r["build"] for r in _records(serial_run).values()} == {source_build()}
+    assert len(source_build()) == 12 and int(source_build(), 16) >= 0
+    _copy_run(serial_run, tmp_path)
+    old = tmp_path / "cases" / "fixed" / "sdf" / "0001.json"
+    old.write_text(json.dumps(json.loads(old.read_text()) | {"build": "0123456789ab",
+                                                             "packed_volume": 1.0}))
+
+    code, _ = _run(*_tiny(boxes, tmp_path, 1))
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "holds 1 case records of another build" in err and "(sdf fixed x1)" in err
+    assert "--stale rerun" in err and err.count("\n") == 1
+
+    code, output = _run(*_tiny(boxes, tmp_path, 1, "--stale", "keep"))
+    assert code == 0 and "8 already done, 0 to run" in output
+    assert json.loads(old.read_text())["packed_volume"] == 1.0
+    assert "several builds of the code" in (tmp_path / "RESULTS.md").read_text()
+    assert "0123456789ab: 1" in (tmp_path / "RESULTS.md").read_text()
+
+    code, output = _run(*_tiny(boxes, tmp_path, 1, "--stale", "rerun"))
+    assert code == 0 and "7 already done, 1 to run" in output
+    rerun = json.loads(old.read_text())
+    assert rerun["build"] == source_build() and rerun["packed_volume"] != 1.0
+    assert "several builds" not in (tmp_path / "RESULTS.md").read_text()
 
 
 def test_report_only_rebuilds_the_report(serial_run: Path, tmp_path: Path) -> None:

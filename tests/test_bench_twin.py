@@ -19,10 +19,11 @@ import pytest
 from meshfolders import box_folder
 from rich.console import Console
 
+from planner.errors import InputFileError
 from sdfpack.bench import run_bench
 from sdfpack.bench_args import add_bench_arguments
 from sdfpack.bench_plots import drift_histogram, step_volume_curves
-from sdfpack.bench_records import load_records
+from sdfpack.bench_records import load_record, load_records
 from sdfpack.bench_tasks import FAULT_ENV
 
 CONTAINER = "0.16x0.16x0.12"
@@ -224,3 +225,24 @@ def test_a_killed_driver_resumes_to_the_same_results(boxes: Path, process_run: P
     results, expected = _results(tmp_path), _results(process_run)
     assert set(results) == set(expected)
     assert all(_same(results[k], expected[k]) for k in results)
+
+
+def test_physics_records_say_which_placements_lay_down(tmp_path: Path) -> None:
+    """``twin.lying`` marks each executed placement whose object the method laid down; the
+    record loader refuses anything but true/false there."""
+    code, output = _run(["--mode", "physics", "--scan", "exact", "--no-rehearse", "--cases", "1",
+                         "--length", "10", "--methods", "sdf_poses", "--order", "fixed",
+                         "--workers", "1", "--out", str(tmp_path / "out")])
+    assert code == 0, output
+    path = tmp_path / "out/cases/fixed/sdf_poses/0000.json"
+    record = json.loads(path.read_text())
+    lying = record["twin"]["lying"]
+    assert len(lying) == record["twin"]["placements"] == len(record["twin"]["drifts"])
+    assert all(isinstance(flag, bool) for flag in lying)
+    assert any(lying) and not all(lying)  # built-in sequence 0: one of ten lies
+    assert load_record(path).twin.lying == tuple(lying)
+
+    record["twin"]["lying"] = [1] * len(lying)
+    path.write_text(json.dumps(record))
+    with pytest.raises(InputFileError, match=r"twin\.lying: must be a list of true/false"):
+        load_record(path)
