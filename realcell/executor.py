@@ -22,6 +22,7 @@ from planner.container import ContainerSpec
 from planner.errors import PlannerError
 from planner.packer import Proposal
 from planner.placement import Placement
+from planner.rests import UPRIGHT, Quaternion
 from planner.scan import ScanResult
 from planner.shapes import ObjectShape
 from twin.cell import ARM_JOINTS, CameraSpec, Cell, CellLayout
@@ -181,11 +182,13 @@ class ScanSceneExecutor(RobotExecutor):
         self.nudger.observe(self._cloud)
         return self._scanned
 
-    def _stage(self, index: int) -> None:
-        """Puts the object at the pick pose and lets it rest."""
+    def _stage(self, index: int, rest: Quaternion = UPRIGHT) -> None:
+        """Puts the object at the pick pose and lets it rest (without a pick pose, on the
+        staging table in ``rest``)."""
         if self._T_world_pick is None:
-            super()._stage(index)
+            super()._stage(index, rest)
             return
+        self._presented[index] = UPRIGHT  # the real cell's camera saw it in the pick pose
         qadr, vadr = self._qadr(index), self._vadr(index)
         self._activate(index, True)
         self.data.qpos[qadr:qadr + 3] = self._T_world_pick[:3, 3] + [0.0, 0.0, 0.001]

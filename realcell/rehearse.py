@@ -203,8 +203,9 @@ def rehearse(job: Job, objects: Mapping[str, PlannableObject],
     source = job.source.name
     if job.method in TURNING_METHODS:
         raise InvalidInputError(
-            f"{source}: method '{job.method}' lays objects on their sides, which the cell's "
-            "suction tool cannot do (it picks objects upright, with no re-grasp)")
+            f"{source}: method '{job.method}' lays objects on their sides; the cell picks each "
+            "object as its camera sees it, upright (laying it down needs a re-orienting "
+            "feeder)")
     container = job_container(job)
     shapes = _shapes(job, objects, container)
     scan = scan_frames(job.frames, job.camera, job.T_base_optical, job.T_base_container,

@@ -31,7 +31,6 @@ from sdfpack.bench_records import CaseRecord, load_record, load_records, record_
 from sdfpack.bench_tasks import Task, WorkerContext, plan_tasks
 from sdfpack.bench_twin import TwinOptions
 from sdfpack.objects import load_object_set
-from sdfpack.twin_setup import check_mode_methods
 
 PROTOCOL_KEYS = ("mode", "container_spec", "objects", "object_names", "buffer", "twin")
 """Config entries that must agree between a run and the records it resumes."""
@@ -178,7 +177,6 @@ def prepare_run(settings: BenchSettings,
         InvalidInputError: bad sequences, an unavailable method or another run's ``--out``.
     """
     check_writable(settings.out, folder=True)  # a file in the way fails before any work
-    check_mode_methods(settings.mode, settings.methods)
     loaded = load_object_set(settings.objects, settings.container,
                              rests=turns_objects(settings.methods))
     for warning in loaded.warnings:

@@ -29,7 +29,6 @@ from sdfpack.pack_args import MODES
 from sdfpack.resume import open_run, resumed_args, write_trajectory
 from sdfpack.twin_setup import (
     body_records,
-    check_mode_methods,
     twin_camera,
     twin_clearance,
     twin_executor,
@@ -165,7 +164,6 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
 
         check_in_view(camera, container)
     config = PackerConfig(method=args.method, order=args.order, buffer_size=args.buffer)
-    check_mode_methods(args.mode, [args.method])
     loaded = load_object_set(args.objects, container, rests=turns_objects([args.method]))
     for warning in loaded.warnings:
         console.print(f"[yellow]warning:[/] {warning}")

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import os
-from collections.abc import Iterable
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -17,7 +16,6 @@ from objectlib.pipeline import import_entries
 from objectlib.records import ImportOptions
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
-from planner.heuristics import TURNING_METHODS
 from planner.shapes import ObjectShape
 from sdfpack.objects import set_entries
 
@@ -151,23 +149,6 @@ def twin_camera(args: argparse.Namespace) -> CameraSpec:
                                 f"got {above}")
     return CameraSpec(width=width, height=height, fovy_deg=fovy, height_above_rim=above,
                       views=offsets)
-
-
-def check_mode_methods(mode: str, methods: Iterable[str]) -> None:
-    """Refuses methods the twin's ``mode`` cannot carry out: in robot mode the suction tool
-    picks an object from its top as it stands at the staging area, so it cannot lay one on
-    its side (no re-grasp), which the methods of
-    :data:`planner.heuristics.TURNING_METHODS` do.
-
-    Raises:
-        InvalidInputError: such a method in robot mode.
-    """
-    turning = sorted(TURNING_METHODS.intersection(methods))
-    if mode == "robot" and turning:
-        raise InvalidInputError(
-            f"method '{turning[0]}' lays objects on their sides, which the robot's suction "
-            "tool cannot do (it picks objects upright, with no re-grasp): use --mode "
-            "physics or geometric")
 
 
 def twin_shapes(sequence: list[ObjectShape], executor,

@@ -215,7 +215,7 @@ def _tall_boxes(folder: Path) -> Path:
 
 
 def test_in_physics_lying_placements_come_to_rest_as_planned(
-        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
     objects = _tall_boxes(tmp_path / "objects")
     out = tmp_path / "run"
@@ -231,12 +231,6 @@ def test_in_physics_lying_placements_come_to_rest_as_planned(
         assert step["execution"]["position_drift"] < 0.01
         assert step["execution"]["tilt"] < math.radians(5)
 
-    capsys.readouterr()
-    argv[argv.index("physics")] = "robot"
-    assert main([*argv[:-1], str(tmp_path / "robot")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "sdf_poses" in err and "--mode physics" in err
-    assert not (tmp_path / "robot").exists()
 
 
 def test_in_physics_lying_cans_stay_where_planned(
@@ -244,21 +238,39 @@ def test_in_physics_lying_cans_stay_where_planned(
     """A can laid on its flank (its 1 cm bottom strip holds the centre of mass) does not roll
     away from its planned place (on the standing ones: no room for another to stand)."""
     monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
-    folder = tmp_path / "objects"
+    _assert_lying_cans_realised(_cans(tmp_path / "objects"), tmp_path / "run", "physics")
+
+
+def _cans(folder: Path) -> Path:
     folder.mkdir()
     trimesh.creation.cylinder(radius=0.03, height=0.10, sections=48).export(folder / "can.obj")
     (folder / "manifest.json").write_text(json.dumps([
         {"name": "can", "file": "can.obj", "upright": "as_is", "density": 600}]))
-    out = tmp_path / "run"
-    assert main(["pack", "--method", "sdf_poses", "--mode", "physics", "--no-rehearse",
-                 "--objects", str(folder), "--container", "0.16x0.16x0.17", "--length", "8",
+    return folder
+
+
+def _assert_lying_cans_realised(objects: Path, out: Path, mode: str) -> None:
+    """Eight cans in a bin with room for four standing and two lying on them: the lying
+    ones come to rest within 1 cm and 5 deg of their plan."""
+    assert main(["pack", "--method", "sdf_poses", "--mode", mode, "--no-rehearse",
+                 "--objects", str(objects), "--container", "0.16x0.16x0.17", "--length", "8",
                  "--out", str(out)]) == 0
     lying = [s for s in read_run(out).steps if s.get("placement") and "rest" in s["placement"]]
     assert len(lying) >= 2, "fewer than two cans on their sides"
     for step in lying:
-        assert step["success"]
+        assert step["success"], step["execution"].get("error")
         assert step["execution"]["position_drift"] < 0.01
         assert step["execution"]["tilt"] < math.radians(5)
+        if mode == "robot":  # the cup carried it: a can's weight, 1.7 N, at the least
+            assert step["execution"]["max_cup_load"] > 1.5
+
+
+def test_in_robot_mode_the_arm_places_cans_it_was_presented_lying(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Robot mode: the staging table presents a can the plan lays down on its flank
+    (:mod:`twin.grip`); the arm picks it from the flank and puts it down lying as planned."""
+    monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
+    _assert_lying_cans_realised(_cans(tmp_path / "objects"), tmp_path / "run", "robot")
 
 
 def test_the_paired_comparison_counts_cases_won_and_lost(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
@@ -16,19 +17,21 @@ from planner.episode import run_episode
 from planner.meshgen import TriangleMesh, box
 from planner.packer import PackerConfig
 from planner.rasterize import shape_from_mesh
+from planner.rests import QUARTER_TURNS, UPRIGHT, Quaternion, quaternion_matrix
 from twin.cell import Cell, wrist_collision_geoms
 from twin.robot import RobotExecutor
 from twin.suction import CUP_HOLDING_FORCE, SuctionError
 
 
 @contextmanager
-def staged_robot(obj: ConvexObject) -> Iterator[RobotExecutor]:
-    """A robot cell holding ``obj`` alone, reset, with the object resting on staging."""
+def staged_robot(obj: ConvexObject, rest: Quaternion = UPRIGHT) -> Iterator[RobotExecutor]:
+    """A robot cell holding ``obj`` alone, reset, with the object resting on staging in
+    ``rest``."""
     container = ContainerSpec()
     executor = RobotExecutor([obj], container)
     try:
         executor.reset(container)
-        executor._stage(0)
+        executor._stage(0, rest)
         yield executor
     finally:
         executor.close()
@@ -88,6 +91,33 @@ def test_a_pick_that_finds_the_object_knocked_over_fails_clearly() -> None:
         executor.arm.on_step = knock
         with pytest.raises(SuctionError, match="knocked the object over"):
             executor._pick(0)
+
+
+@pytest.mark.parametrize("turn", [0, 2])
+def test_an_object_presented_lying_is_picked_from_its_top_and_stays_lying(turn: int) -> None:
+    """The feeder presents a can on its flank: it rests there, the cup comes down on the
+    flank above its centre of mass and lifts it without turning it."""
+    can = convex_objects()[3]
+    rest = QUARTER_TURNS[turn]
+    with staged_robot(can, rest) as executor:
+        body = executor.data.body(executor.bodies[0])
+        staging_top = executor.cell.layout.staging_z
+        axis = body.xmat.reshape(3, 3)[:, 2]
+        assert abs(axis[2]) < math.sin(math.radians(3)), "the can did not rest on its flank"
+        lowest = (executor.hull_points[0] @ body.xmat.reshape(3, 3).T + body.xpos)[:, 2].min()
+        assert lowest == pytest.approx(staging_top, abs=0.002)
+        grip = executor._grip(0)
+        assert grip.hang == pytest.approx(float(np.ptp(
+            (executor.hull_points[0] @ quaternion_matrix(rest).T)[:, 2])), abs=1e-6)
+        start = body.xpos.copy()
+        executor._pick(0)
+        assert executor.suction.held == executor.bodies[0]
+        assert body.xpos[2] > start[2] + 0.05  # lifted
+        axis = body.xmat.reshape(3, 3)[:, 2]
+        assert abs(axis[2]) < math.sin(math.radians(5)), "the can turned in the cup"
+        cup = executor.data.site(Cell.TOOL_SITE).xpos
+        # still over the contact, give or take the arm's tracking error under the load
+        assert np.hypot(*(cup[:2] - executor._suction_world(0)[:2])) < 0.01
 
 
 def _open_pot(outer: float = 0.08, wall: float = 0.006, height: float = 0.10) -> ConvexObject:

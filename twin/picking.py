@@ -14,7 +14,9 @@ import math
 import mujoco
 import numpy as np
 
+from planner.rests import UPRIGHT, Quaternion, quaternion_matrix
 from twin.cell import Cell
+from twin.grip import Grip, grip_for
 from twin.ik import ArmIK, UnreachableError, tool_target
 from twin.motion import ArmController
 from twin.physics import ObjectModel
@@ -42,14 +44,33 @@ class Picking:
     suction: Suction
     _carrying: bool
     _ball_centres: list[np.ndarray | None]
+    _presented: dict[int, Quaternion]
+    _grips: dict[tuple[str, Quaternion], Grip]
 
-    def _stage(self, index: int) -> None:
-        """Puts the object upright on the staging table and lets it rest."""
+    def _grip(self, index: int, rest: Quaternion | None = None) -> Grip:
+        """Where the cup holds object ``index`` presented in ``rest`` (default: in the pose
+        it was staged in)."""
+        obj = self.objects[index]
+        key = (obj.name, self._presented.get(index, UPRIGHT) if rest is None else rest)
+        if key not in self._grips:
+            self._grips[key] = grip_for([np.asarray(h.vertices) for h in obj.hulls], obj.com,
+                                        obj.suction_point, key[1])
+        return self._grips[key]
+
+    def _stage(self, index: int, rest: Quaternion = UPRIGHT) -> None:
+        """Puts the object on the staging table in ``rest`` (its lowest point on the table,
+        its turned bounding box centred on the staging spot) and lets it rest."""
+        self._presented[index] = rest
         sx, sy = self.cell.layout.staging_center_xy
+        z = self.cell.layout.staging_z + 0.001
+        if rest != UPRIGHT:
+            turned = self.hull_points[index] @ quaternion_matrix(rest).T
+            middle = (turned[:, :2].min(axis=0) + turned[:, :2].max(axis=0)) / 2
+            sx, sy, z = sx - middle[0], sy - middle[1], z - self._grip(index).lowest
         qadr, vadr = self._qadr(index), self._vadr(index)
         self._activate(index, True)
-        self.data.qpos[qadr:qadr + 3] = [sx, sy, self.cell.layout.staging_z + 0.001]
-        self.data.qpos[qadr + 3:qadr + 7] = [1.0, 0.0, 0.0, 0.0]
+        self.data.qpos[qadr:qadr + 3] = [sx, sy, z]
+        self.data.qpos[qadr + 3:qadr + 7] = rest
         self.data.qvel[vadr:vadr + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self.arm.hold(0.2)
@@ -63,8 +84,7 @@ class Picking:
     def _suction_world(self, index: int) -> np.ndarray:
         """World position [m] of object ``index``'s suction point."""
         body = self.data.body(self.bodies[index])
-        point = np.asarray(self.objects[index].suction_point, dtype=float)
-        return body.xmat.reshape(3, 3) @ point + body.xpos
+        return body.xmat.reshape(3, 3) @ self._grip(index).suction_point + body.xpos
 
     def _pick(self, index: int) -> None:
         """Approaches, descends onto the suction point, attaches and lifts (as high as the
@@ -97,7 +117,7 @@ class Picking:
     def _lift_target(self, index: int, grasp: np.ndarray, yaw: float = 0.0) -> np.ndarray:
         """Where to lift a grasped object: high enough to carry it over the rim, else the
         highest point above the grasp the arm reaches (the transit climbs the rest)."""
-        hang = float(self.objects[index].suction_point[2])  # object reaches this far below
+        hang = self._grip(index).hang  # the object reaches this far below the cup
         low = grasp[2] + 2 * self.robot.approach_height
         high = max(low, self._rim() + hang + self.robot.transit_clearance)
         for z in np.arange(high, low, -0.02):

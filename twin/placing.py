@@ -10,14 +10,15 @@ executor's business (``RobotExecutor._solve_place`` and ``_place``).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
 from planner.meshgen import rotation_z
 from planner.placement import Placement
+from planner.rests import Quaternion
 from twin.cell import Cell
-from twin.physics import ObjectModel
+from twin.grip import Grip
 from twin.robot_params import RobotParams
 from twin.transit import corridor_height, entry_points
 
@@ -25,17 +26,15 @@ from twin.transit import corridor_height, entry_points
 class Placing:
     """Plans the tool's release paths into the executor's container (a mixin).
 
-    The executor that mixes it in provides the attributes annotated below: ``_heightmap`` is
-    the scan the current plan was made on (None: no sloped entries), ``_held_radii`` a cache
-    of :meth:`_held_radius` by object name.
+    The executor that mixes it in provides the attributes annotated below (``_heightmap``:
+    the scan the current plan was made on, None: no sloped entries) and ``_grip``, where the
+    cup holds the object in a placement's resting pose (:class:`twin.picking.Picking`).
     """
 
     robot: RobotParams
     cell: Cell
-    objects: list[ObjectModel]
-    hull_points: list[np.ndarray]
     _heightmap: np.ndarray | None
-    _held_radii: dict[str, float]
+    _grip: Callable[[int, Quaternion | None], Grip]
 
     def _place_paths(self, index: int, placement: Placement) -> Iterator[list[np.ndarray]]:
         """Tool waypoints (world) down to the release of ``placement``, in order of
@@ -45,13 +44,13 @@ class Placing:
         T = self.cell.T_world_container
         grasp_c = np.asarray(placement.position) + self._suction_offset(index, placement)
         release = T[:3, :3] @ grasp_c + T[:3, 3] + [0, 0, self.robot.place_clearance]
-        hang = float(self.objects[index].suction_point[2])  # the object reaches this far below
+        hang = self._grip(index, placement.rest).hang  # the object reaches this far below
         high = max(release[2], self._rim() + hang + self.robot.transit_clearance)
         yield [np.array([release[0], release[1], high]), release]
         if self._heightmap is None:
             return
         container = self.cell.container
-        radius = self._held_radius(index)
+        radius = self._grip(index, placement.rest).radius
         base = np.linalg.inv(T)[:3, 3]  # the robot's base (world origin), container frame
         for entry in entry_points(grasp_c[:2], base[:2], container, radius + 0.005):
             over = corridor_height(self._heightmap, container, entry, grasp_c[:2], radius)
@@ -62,19 +61,9 @@ class Placing:
             yield [np.array([door[0], door[1], high]), np.array([release[0], release[1], low]),
                    release]
 
-    def _held_radius(self, index: int) -> float:
-        """How far [m] object ``index`` reaches sideways from its suction point."""
-        name = self.objects[index].name
-        if name not in self._held_radii:
-            suction = np.asarray(self.objects[index].suction_point)
-            offset = self.hull_points[index][:, :2] - suction[:2]
-            self._held_radii[name] = float(np.hypot(offset[:, 0], offset[:, 1]).max())
-        return self._held_radii[name]
-
     def _suction_offset(self, index: int, placement: Placement) -> np.ndarray:
         """Suction point of object ``index`` relative to its origin at ``placement`` [m]."""
-        return rotation_z(placement.yaw) @ np.asarray(self.objects[index].suction_point,
-                                                       dtype=float)
+        return rotation_z(placement.yaw) @ self._grip(index, placement.rest).offset
 
     def _rim(self) -> float:
         """World height of the container's rim [m]."""

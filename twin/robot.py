@@ -1,11 +1,13 @@
 """Robot mode: the Panda picks each object from the staging area with suction and places it.
 
 scan -> plan -> pick -> place -> release -> settle -> rescan. The object waits on a staging
-slot; the arm approaches above it, descends onto its suction point, attaches, lifts, moves at
+slot, upright or in the resting pose the placement lays it down in (a re-orienting feeder
+presents it so; :mod:`twin.grip`); the arm approaches above it, descends onto its suction point, attaches, lifts, moves at
 a safe height while turning to the planned yaw, descends to the planned pose plus a small
 clearance, releases and retreats out of the camera's view. A placement the IK cannot reach
-falls back to the object's next candidate; one whose object ends outside the container, or
-is lost, counts as failed.
+falls back to the object's next candidate (before the pick any, in another resting pose
+too: the feeder presents it again; after it, those in the pose it holds); one whose object
+ends outside the container, or is lost, counts as failed.
 
 :class:`RobotExecutor` runs the episode and moves the arm; the pick off the staging table
 comes from :class:`twin.picking.Picking`, the tool paths down to a release from
@@ -27,8 +29,10 @@ from planner.container import ContainerSpec
 from planner.episode import ExecutionOutcome
 from planner.packer import Proposal
 from planner.placement import Placement
+from planner.rests import Quaternion
 from planner.shapes import ObjectShape
 from twin.cell import ARM_JOINTS, HOME_QPOS, CameraSpec, Cell, CellLayout, wrist_collision_geoms
+from twin.grip import Grip
 from twin.ik import ArmIK, UnreachableError, tool_target
 from twin.motion import ArmController
 from twin.nudge import NudgeParams
@@ -79,7 +83,8 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
         self.suction = Suction(self.model, TOOL_BODY, CUP_GEOM)
         self._cup_radius = float(self.model.geom(CUP_GEOM).size[0])
         self._heightmap: np.ndarray | None = None  # the scan the current plan was made on
-        self._held_radii: dict[str, float] = {}
+        self._grips: dict[tuple[str, Quaternion], Grip] = {}  # by object name and pose
+        self._presented: dict[int, Quaternion] = {}  # the pose each object was staged in
         self.arm = ArmController(self.model, self.data, self.ik, ARM_JOINTS,
                                  on_step=self._record)
 
@@ -144,7 +149,7 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
         index = self._arrival(shape.name)
         body = self.bodies[index]
         self._heightmap = proposal.heightmap
-        self._stage(index)
+        self._stage(index, placement.rest)
         ranked = candidate_pool(shape, self.cell.container, placement, proposal)
         self._nudges, self._skipped = {}, Counter()
         chosen, rehearsal = self._rehearsed(index, ranked, lambda c: self._prepared(index, c))
@@ -152,6 +157,8 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
             outcome = self._set_aside(index, proposal, rehearsal)
             self.stopwatch.add(outcome.info.pop("timings"))  # execute() reports them
             return outcome
+        if chosen.rest != self._presented[index]:  # the pose the arm reaches is another one
+            self._stage(index, chosen.rest)
         first = rehearsal.get("candidate_rank", 0)
         info: dict = {"body": body, "unreachable": 0, **rehearsal}
         self._arm_wall_contacts, self._max_load = 0, 0.0
@@ -163,8 +170,10 @@ class RobotExecutor(Picking, Placing, PhysicsExecutor):
                 return self._diverged(index, info, saved, frames, proposal)
             return self._fail(index, info, f"pick failed: {exc}",
                               dropped=self.suction.lost is not None)
-        order = [first] + [rank for rank in range(len(ranked)) if rank != first]
-        for rank in order:  # the chosen pose, else the next one the arm reaches from here
+        # the chosen pose, else the next one the arm reaches from here in the pose it holds
+        order = [first] + [rank for rank in range(len(ranked))
+                           if rank != first and ranked[rank].rest == chosen.rest]
+        for rank in order:
             pose = chosen if rank == first else self._prepared(index, ranked[rank])
             if pose is None:
                 info["unreachable"] += 1
