@@ -227,9 +227,11 @@ def test_a_killed_driver_resumes_to_the_same_results(boxes: Path, process_run: P
     assert all(_same(results[k], expected[k]) for k in results)
 
 
-def test_physics_records_say_which_placements_lay_down(tmp_path: Path) -> None:
-    """``twin.lying`` marks each executed placement whose object the method laid down; the
-    record loader refuses anything but true/false there."""
+def test_physics_records_say_which_placements_lay_down(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``twin.lying`` marks each executed placement whose object the method laid down (and
+    ``benchmarks.drift_by_pose`` splits the drift by it); the record loader refuses anything
+    but true/false there."""
     code, output = _run(["--mode", "physics", "--scan", "exact", "--no-rehearse", "--cases", "1",
                          "--length", "10", "--methods", "sdf_poses", "--order", "fixed",
                          "--workers", "1", "--out", str(tmp_path / "out")])
@@ -241,6 +243,14 @@ def test_physics_records_say_which_placements_lay_down(tmp_path: Path) -> None:
     assert all(isinstance(flag, bool) for flag in lying)
     assert any(lying) and not all(lying)  # built-in sequence 0: one of ten lies
     assert load_record(path).twin.lying == tuple(lying)
+
+    from benchmarks.drift_by_pose import main as drift_by_pose
+
+    capsys.readouterr()
+    assert drift_by_pose([str(tmp_path / "out")]) == 0
+    upright, down = capsys.readouterr().out.splitlines()
+    assert upright.split()[:4] == ["fixed", "sdf_poses", "upright", str(lying.count(False))]
+    assert down.split()[:4] == ["fixed", "sdf_poses", "lying", str(lying.count(True))]
 
     record["twin"]["lying"] = [1] * len(lying)
     path.write_text(json.dumps(record))

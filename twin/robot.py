@@ -2,12 +2,13 @@
 
 scan -> plan -> pick -> place -> release -> settle -> rescan. The object waits on a staging
 slot, upright or in the resting pose the placement lays it down in (a re-orienting feeder
-presents it so; :mod:`twin.grip`); the arm approaches above it, descends onto its suction point, attaches, lifts, moves at
-a safe height while turning to the planned yaw, descends to the planned pose plus a small
-clearance, releases and retreats out of the camera's view. A placement the IK cannot reach
-falls back to the object's next candidate (before the pick any, in another resting pose
-too: the feeder presents it again; after it, those in the pose it holds); one whose object
-ends outside the container, or is lost, counts as failed.
+presents it so; :mod:`twin.grip`); the arm approaches above it, descends onto its suction
+point, attaches, lifts, moves at a safe height while turning to the planned yaw, descends
+to the planned pose plus a small clearance, releases and retreats out of the camera's view.
+A placement the IK cannot reach falls back to the object's next candidate (before the
+pick any, in another resting pose too: the feeder presents it again; after it, those in
+the pose it holds); one whose object ends outside the container, or is lost, counts as
+failed.
 
 :class:`RobotExecutor` runs the episode and moves the arm; the pick off the staging table
 comes from :class:`twin.picking.Picking`, the tool paths down to a release from
