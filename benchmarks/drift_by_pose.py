@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from planner.errors import PlannerError
+from planner.packer import ORDERS
+from sdfpack.bench_build import build_counts
 from sdfpack.bench_records import CaseRecord, load_records
 from sdfpack.bench_twin import DRIFT_LIMIT, TILT_LIMIT_DEG
 
@@ -59,9 +61,12 @@ def pose_drift(records: list[CaseRecord], order: str, method: str,
 
 
 def report(records: list[CaseRecord]) -> list[str]:
-    """One line per (order, method, pose) that has placements."""
-    lines = []
-    for order in ("fixed", "decreasing", "controllable"):
+    """One line per (order, method, pose) that has placements (and a line naming the builds
+    when the records come from several)."""
+    builds = build_counts(records)
+    lines = [] if len(builds) < 2 else [
+        "records of several builds: " + ", ".join(f"{b} x{n}" for b, n in sorted(builds.items()))]
+    for order in ORDERS:
         for method in sorted({r.method for r in records if r.order == order}):
             for lying in (False, True):
                 found = pose_drift(records, order, method, lying)

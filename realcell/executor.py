@@ -271,8 +271,16 @@ class ScanSceneExecutor(RobotExecutor):
     def _attempt(self, index: int, pose: Placement, rank: int, settle: bool) -> Attempt:
         """Picks, places ``pose``, releases, retreats and (with ``settle``) measures; without
         ``settle`` the arm moves kinematically (the motion is planned and timed, not
-        simulated)."""
-        self._stage(index)
+        simulated).
+
+        Raises:
+            PickError: the arm cannot pick the object at the pick pose, or ``pose`` lays it
+                down while the job's pick pose presents it upright.
+        """
+        if self._T_world_pick is not None and pose.rest != UPRIGHT:
+            raise PickError("pick.pose: the object is picked upright at the pick pose; a "
+                            "pose that lays it down needs it presented lying")
+        self._stage(index, pose.rest)
         self.take_trajectory()  # the frames of this attempt only
         log = self.arm.start_log()
         self.arm.kinematic = not settle

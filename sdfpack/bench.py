@@ -78,10 +78,10 @@ def run_bench(args: argparse.Namespace, console: Console | None = None) -> int:
         return 0
     try:
         settings = settings_from_args(args)
-        ctx, tasks, _ = prepare_run(settings, console)
+        ctx, tasks, _, stale = prepare_run(settings, console)
     except (PlannerError, ValueError, OSError) as exc:
         return _fail(exc)
-    pending = pending_tasks(settings.out, tasks, rerun_stale=settings.stale == "rerun")
+    pending = pending_tasks(settings.out, tasks, stale if settings.stale == "rerun" else set())
     for folder in [settings.out, *settings.out.glob("cases/*/*")]:  # a killed run's leftovers
         remove_stale_temporaries(folder)
     LOG.info("%d tasks (%s; orders %s; mode %s), %d already done, %d to run with %d "

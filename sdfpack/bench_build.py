@@ -1,10 +1,11 @@
 """Which build of the code a benchmark case record came from.
 
 A record's ``build`` is a digest of the sources that decide a case's outcome: the planner,
-the object library, the twin and the cell's MJCF scenes. A resumed benchmark compares it
-with the running code's (:func:`stale_records`), so one results table never mixes two
-definitions of a method silently. Any edit of those files, a comment too, changes the
-digest; ``--stale keep`` keeps older records knowingly.
+the object library, the twin, the cell's MJCF scenes and the benchmark's case runners
+(:data:`_SOURCES`; not the robot's Menagerie model, which the installed package pins). A
+resumed benchmark compares it with the running code's (:func:`stale_records`), so one
+results table never mixes two definitions of a method silently. Any edit of those files, a
+comment too, changes the digest; ``--stale keep`` keeps older records knowingly.
 """
 
 from __future__ import annotations
@@ -20,15 +21,16 @@ BUILD_DIGEST_CHARS = 12
 """Hex digits of a build digest."""
 
 _REPO = Path(__file__).resolve().parents[1]
-_SOURCES = (("planner", "*.py"), ("objectlib", "*.py"), ("twin", "*.py"), ("scenes", "*.xml"))
+_SOURCES = (("planner", "*.py"), ("objectlib", "*.py"), ("twin", "*.py"), ("scenes", "*.xml"),
+            ("sdfpack", "bench_t*.py"), ("sdfpack", "objects.py"), ("sdfpack", "twin_setup.py"))
 """The folders (beside ``sdfpack/``) and file patterns a build digest covers."""
 
 
 @functools.cache
 def source_build() -> str:
-    """Digest of the running code's planner, object library, twin and scenes (see the module
-    docstring): the first :data:`BUILD_DIGEST_CHARS` hex digits of a SHA-256 over their
-    relative paths and bytes."""
+    """Digest of the running code's planner, object library, twin, scenes and case runners
+    (see the module docstring): the first :data:`BUILD_DIGEST_CHARS` hex digits of a SHA-256
+    over their relative paths and bytes."""
     digest = hashlib.sha256()
     for folder, pattern in _SOURCES:
         for path in sorted((_REPO / folder).rglob(pattern)):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import platform
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Collection, Iterable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -27,7 +27,7 @@ from sdfpack.bench_args import (
 )
 from sdfpack.bench_build import describe_records, source_build, stale_records
 from sdfpack.bench_files import load_config, load_retried
-from sdfpack.bench_records import CaseRecord, load_record, load_records, record_path, write_atomic
+from sdfpack.bench_records import CaseRecord, load_records, record_path, write_atomic
 from sdfpack.bench_tasks import Task, WorkerContext, plan_tasks
 from sdfpack.bench_twin import TwinOptions
 from sdfpack.objects import load_object_set
@@ -151,27 +151,34 @@ def _check_resume(out: Path, config: dict, sequences: SequenceSet) -> SequenceSe
     return old_set if len(old_set.sequences) > len(sequences.sequences) else sequences
 
 
-def _check_builds(settings: BenchSettings, records: Sequence[CaseRecord]) -> None:
-    """Refuses (``--stale refuse``) to resume over records another build made.
+def _stale_tasks(settings: BenchSettings, records: Sequence[CaseRecord],
+                 tasks: Sequence[Task]) -> set[tuple[str, str, int]]:
+    """The ``(order, method, case)`` of the run's tasks whose record another build made
+    (:mod:`sdfpack.bench_build`).
 
     Raises:
-        InvalidInputError: such records exist and ``settings.stale`` is ``refuse``.
+        InvalidInputError: there are such records and ``settings.stale`` is ``refuse``.
     """
-    stale = stale_records(records, source_build())
+    scheduled = {(t.order, t.method, t.case) for t in tasks}
+    build = source_build()
+    stale = [r for r in stale_records(records, build)
+             if (r.order, r.method, r.case) in scheduled]
     if stale and settings.stale == "refuse":
         raise InvalidInputError(
             f"'{settings.out}' holds {len(stale)} case records of another build of the "
             f"planner, twin or object library ({describe_records(stale)}); pass --stale rerun "
             f"to run them again, --stale keep to keep them, or use another --out")
+    return {(r.order, r.method, r.case) for r in stale}
 
 
-def prepare_run(settings: BenchSettings,
-                console: Console) -> tuple[WorkerContext, list[Task], list[str]]:
+def prepare_run(settings: BenchSettings, console: Console
+                ) -> tuple[WorkerContext, list[Task], list[str], set[tuple[str, str, int]]]:
     """Loads the objects and sequences, plans the tasks and writes ``sequences.json`` and
     ``config.json`` (after checking that a resumed ``--out`` used the same protocol).
 
     Returns:
-        The context the tasks run in, every task of the run and notes about skipped ones.
+        The context the tasks run in, every task of the run, notes about skipped ones, and
+        the ``(order, method, case)`` of the tasks whose record another build made.
 
     Raises:
         InvalidInputError: bad sequences, an unavailable method or another run's ``--out``.
@@ -194,7 +201,7 @@ def prepare_run(settings: BenchSettings,
     config = _config(settings, loaded.shapes, sequences, notes, loaded.warnings)
     stored = _check_resume(settings.out, config, sequences)
     # a damaged record or retry list, or records of another build, fail before any case runs
-    _check_builds(settings, load_records(settings.out))
+    stale = _stale_tasks(settings, load_records(settings.out), tasks)
     load_retried(settings.out)
     if settings.mode != "geometric":
         _prepare_hulls(settings, stored, console)
@@ -202,16 +209,12 @@ def prepare_run(settings: BenchSettings,
     write_atomic(settings.out / "config.json", json.dumps(config, indent=1))
     ctx = WorkerContext(settings.container, loaded.shapes, stored, settings.buffer,
                         settings.seed, settings.mode, settings.objects, twin_options(settings))
-    return ctx, tasks, notes
+    return ctx, tasks, notes, stale
 
 
-def pending_tasks(out: Path, tasks: Iterable[Task], rerun_stale: bool = False) -> list[Task]:
-    """The tasks that have no record under ``out`` yet, and with ``rerun_stale`` those whose
-    record another build made (:mod:`sdfpack.bench_build`; the new record replaces it)."""
-    build = source_build()
-    pending = []
-    for task in tasks:
-        path = record_path(out, task.order, task.method, task.case)
-        if not path.is_file() or (rerun_stale and load_record(path).build != build):
-            pending.append(task)
-    return pending
+def pending_tasks(out: Path, tasks: Iterable[Task],
+                  rerun: Collection[tuple[str, str, int]] = ()) -> list[Task]:
+    """The tasks that have no record under ``out`` yet, and those in ``rerun`` (whose record
+    another build made: the new record replaces it)."""
+    return [t for t in tasks if (t.order, t.method, t.case) in rerun
+            or not record_path(out, t.order, t.method, t.case).is_file()]

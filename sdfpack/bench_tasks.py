@@ -127,6 +127,7 @@ class CaseRunner:
 
     def __init__(self, init: WorkerInit, shapes: dict[str, ObjectShape] | None = None) -> None:
         limit_threads(1)
+        source_build()  # the digest of the code as this worker started (stamped on records)
         if shapes is None:
             shapes = load_object_set(init.objects, init.container, rests=init.rests).shapes
         self.init = init

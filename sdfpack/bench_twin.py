@@ -30,7 +30,6 @@ from planner.episode import StepRecord, run_episode
 from planner.errors import InvalidInputError
 from planner.metrics import PackingMetrics, compute_metrics
 from planner.packer import PackerConfig
-from planner.rests import UPRIGHT
 from planner.shapes import ObjectShape
 from sdfpack.bench_args import GENETIC_GENERATIONS, GENETIC_POPULATION
 from sdfpack.bench_build import source_build
@@ -158,8 +157,8 @@ class TwinWorker:
                 info = record.outcome.info
                 for key, value in info.get("timings", {}).items():
                     totals[key] += value
-                lying = record.placement is not None and record.placement.rest != UPRIGHT
-                steps.append({**info, "lying": lying})
+                executed = info.get("executed") or {}  # the pose rehearsal or reach chose
+                steps.append({**info, "lying": "rest" in executed})
             step_volumes.append(inside_volume())
 
         episode_start = time.perf_counter()

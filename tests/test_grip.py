@@ -60,3 +60,13 @@ def test_the_top_above_a_point_outside_every_piece_is_none() -> None:
     assert top_above([box], np.array([0.05, 0.0])) is None
     assert top_above([box, box + [0.05, 0, 0.01]], np.array([0.05, 0.0])) == pytest.approx(0.03)
     assert top_above([np.zeros((4, 3))], np.array([0.0, 0.0])) is None  # no volume
+
+
+def test_with_nothing_above_the_centre_of_mass_the_cup_takes_the_nearest_high_point() -> None:
+    """Two blocks side by side with a gap: the centre of mass is in the gap, so the contact
+    is a real point of the hulls (not one in the air above the gap)."""
+    left, right = _box((0.02, 0.04, 0.04)) - [0.03, 0, 0], _box((0.02, 0.04, 0.04)) + [0.03, 0, 0]
+    grip = grip_for([left, right], np.array([0.0, 0.0, 0.02]), np.zeros(3), QUARTER_TURNS[0])
+    turned = np.concatenate([left, right]) @ quaternion_matrix(QUARTER_TURNS[0]).T
+    assert np.min(np.linalg.norm(turned - grip.offset, axis=1)) < 1e-9
+    assert grip.offset[2] == pytest.approx(turned[:, 2].max())

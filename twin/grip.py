@@ -92,8 +92,10 @@ def grip_for(pieces: Sequence[np.ndarray], com: np.ndarray, suction_point: np.nd
         top = top_above([np.asarray(p, dtype=float) @ rotation.T for p in pieces], centre[:2])
         if top is None:  # nothing above the centre of mass: the highest point nearest it
             near = np.argsort(np.hypot(*(turned[:, :2] - centre[:2]).T))[:8]
-            top = float(turned[near, 2].max())
-        offset = np.array([centre[0], centre[1], top])
+            offset = turned[near[np.argmax(turned[near, 2])]].copy()
+        else:
+            offset = np.array([centre[0], centre[1], top])
+        top = float(offset[2])
         contact = rotation.T @ offset
         lowest = float(turned[:, 2].min())
         hang = float(top - lowest)

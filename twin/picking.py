@@ -1,10 +1,11 @@
 """Picking an object off the staging table with the suction cup, as the robot twin does.
 
 :class:`Picking` is a mixin of :class:`twin.robot.RobotExecutor`: it puts the next object
-upright on the staging table, hovers the cup above the object's top, descends straight onto
-its suction point, attaches and lifts it as high as the transit over the rim needs (or as
-high as the arm reaches above the staging table). A pick fails (SuctionError) when the cup
-knocked the object over on the way in or lost it on the way up.
+on the staging table (upright, or in the resting pose its placement lays it down in, as a
+re-orienting feeder presents it; :mod:`twin.grip`), hovers the cup above the object's top,
+descends straight onto its suction point, attaches and lifts it as high as the transit over
+the rim needs (or as high as the arm reaches above the staging table). A pick fails
+(SuctionError) when the cup knocked the object over on the way in or lost it on the way up.
 """
 
 from __future__ import annotations
