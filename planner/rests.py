@@ -11,10 +11,15 @@ when the object stays in it on a flat floor by itself:
 - it does not tip out of the pose: tilted by :data:`TILT` in any direction, its centre of
   mass sinks by at most :data:`TIP_SINK` (a tapered cup or a mug on its side sinks
   millimetres and rolls over; a can or a bottle on its flank is neutral: it stays unless
-  pushed, like an apple standing).
+  pushed, like an apple standing);
+- it stays on a sloping support: its tipping angle, the slope at which its centre of mass
+  passes over the nearest edge of the bottom layer (``atan(margin / height of the centre of
+  mass)``), is at least :data:`MIN_TIP_ANGLE`. A book, a DVD case or a chocolate bar on
+  its edge tips at 9-14 deg and falls over on a pile (in physics such placements drifted
+  most); a box on its side tips at 20 deg and more.
 
-A box lies on any face, a can or a bottle on its flank; a bowl on its rim, a plate on edge or
-a cup on its side do not. Of quarter turns with the same height and footprint (a ball
+A box lies on any face, a can or a bottle on its flank; a bowl on its rim, a plate, a book
+on edge or a cup on its side do not. Of quarter turns with the same height and footprint (a ball
 turned, a cube on another face, a mug on its left or right side) only the steadiest (the
 one whose centre of mass rises most when tilted) is kept: the others would only cost
 planning time.
@@ -53,6 +58,9 @@ TIP_SINK = 0.0005
 """Largest sink [m] of the centre of mass under :data:`TILT` of a pose that is kept
 (``objectlib.pose.ROLL_RISE``: what rises less than that rolls)."""
 
+MIN_TIP_ANGLE = math.radians(15.0)
+"""Smallest tipping angle [rad] of a pose that is kept (:func:`tipping_angle`)."""
+
 SAME_FOOTPRINT = 0.005
 """Two poses whose footprint extents differ by less than this [m] (and heights by less
 than a z voxel) are the same for planning."""
@@ -90,6 +98,17 @@ def support_margin(mesh: TriangleMesh, pose: Quaternion,
     return hull_margin(low[:, :2] - centre[:2])
 
 
+def tipping_angle(mesh: TriangleMesh, pose: Quaternion,
+                  bottom_layer: float = BOTTOM_LAYER) -> float:
+    """Slope [rad] of the support at which ``mesh``, resting in ``pose``, tips over: its
+    centre of mass then lies above the nearest edge of its bottom layer
+    (``atan2(support_margin, height of the centre of mass)``; negative when the centre of
+    mass is outside the bottom layer)."""
+    rotation = quaternion_matrix(pose)
+    height = float((rotation @ mesh.centroid)[2] - (mesh.vertices @ rotation.T)[:, 2].min())
+    return math.atan2(support_margin(mesh, pose, bottom_layer), height)
+
+
 def tilt_rise(mesh: TriangleMesh, pose: Quaternion, angle: float = TILT,
               directions: int = 16) -> float:
     """Smallest rise [m] of ``mesh``'s centre of mass when, resting in ``pose`` on a flat
@@ -109,9 +128,10 @@ def tilt_rise(mesh: TriangleMesh, pose: Quaternion, angle: float = TILT,
 def resting_poses(mesh: TriangleMesh, cell_z: float) -> tuple[Quaternion, ...]:
     """The poses ``mesh`` may rest in: :data:`UPRIGHT` first, then, in the order of
     :data:`QUARTER_TURNS`, each quarter turn that holds its centre of mass
-    :data:`REST_MARGIN` inside its bottom layer and sinks at most :data:`TIP_SINK` when
-    tilted, the steadiest of those with the same height (within a z voxel ``cell_z`` [m])
-    and footprint (within :data:`SAME_FOOTPRINT`), none the same as upright."""
+    :data:`REST_MARGIN` inside its bottom layer, sinks at most :data:`TIP_SINK` when
+    tilted and tips at no less than :data:`MIN_TIP_ANGLE`, the steadiest of those with the
+    same height (within a z voxel ``cell_z`` [m]) and footprint (within
+    :data:`SAME_FOOTPRINT`), none the same as upright."""
     def size(pose: Quaternion) -> np.ndarray:
         v = mesh.vertices @ quaternion_matrix(pose).T
         return v.max(axis=0) - v.min(axis=0)
@@ -124,7 +144,8 @@ def resting_poses(mesh: TriangleMesh, cell_z: float) -> tuple[Quaternion, ...]:
     candidates = []  # (rise, order, pose, size) of the quarter turns an object stays in
     for order, pose in enumerate(QUARTER_TURNS):
         extent = size(pose)
-        if same(extent, upright) or support_margin(mesh, pose) < REST_MARGIN:
+        if same(extent, upright) or support_margin(mesh, pose) < REST_MARGIN \
+                or tipping_angle(mesh, pose) < MIN_TIP_ANGLE:
             continue
         rise = tilt_rise(mesh, pose)
         if rise >= -TIP_SINK:

@@ -18,6 +18,7 @@ from planner.packer import Packer, PackerConfig
 from planner.placement import make_placement
 from planner.rasterize import shape_from_mesh
 from planner.rests import (
+    MIN_TIP_ANGLE,
     QUARTER_TURNS,
     REST_MARGIN,
     TIP_SINK,
@@ -26,6 +27,7 @@ from planner.rests import (
     resting_poses,
     support_margin,
     tilt_rise,
+    tipping_angle,
 )
 from sdfpack.cli import main
 from twin.runlog import read_run
@@ -39,6 +41,24 @@ def _mesh(solid: trimesh.Trimesh) -> TriangleMesh:
 
 def _box(x: float, y: float, z: float) -> TriangleMesh:
     return _mesh(trimesh.creation.box(extents=(x, y, z)))
+
+
+def test_a_book_does_not_stand_on_its_edge_a_brick_lies_on_its_side() -> None:
+    """A pose must withstand a support sloping by MIN_TIP_ANGLE: a 24 x 17 x 3.2 cm book on
+    its long edge tips at atan(1.6 / 8.5) = 10.7 deg (its margin 1.6 cm passes REST_MARGIN),
+    a 20 x 6 x 10 cm brick laid on its 20 x 10 cm side at atan(5 / 3) = 59 deg."""
+    book = _box(0.24, 0.17, 0.032)  # lying flat, as the object library stands it
+    on_edge = QUARTER_TURNS[0]  # the 24 x 3.2 cm edge down, 17 cm tall
+    assert support_margin(book, on_edge) >= REST_MARGIN
+    assert math.degrees(tipping_angle(book, on_edge)) == pytest.approx(
+        math.degrees(math.atan2(0.016, 0.085)), abs=0.1)
+    assert resting_poses(book, CONTAINER.cell_z) == (UPRIGHT,)
+    brick = _box(0.20, 0.06, 0.10)  # standing on its 20 x 6 cm face
+    side = QUARTER_TURNS[0]  # on its 20 x 10 cm side, 6 cm tall
+    assert math.degrees(tipping_angle(brick, side)) == pytest.approx(
+        math.degrees(math.atan2(0.05, 0.03)), abs=0.1)
+    assert tipping_angle(brick, side) >= MIN_TIP_ANGLE
+    assert side in resting_poses(brick, CONTAINER.cell_z)
 
 
 def test_boxes_and_cans_lie_on_their_sides_balls_cubes_and_plates_do_not() -> None:
