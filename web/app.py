@@ -109,9 +109,10 @@ class ReplayApp:
                                    label="sdfpack replay", verbose=False)
         self.server = server
         c = self.run.run["container"]
-        # the controls sit beside the 3D view, not over it: nothing drawn (labels, the
-        # bin's far corner) hides under the panel
-        server.gui.configure_theme(control_layout="fixed", control_width="medium")
+        # the controls sit beside the 3D view, docked right, not over it: nothing drawn
+        # (labels, the bin's far corner) hides under the panel
+        server.gui.configure_theme(control_width="medium")
+        server.gui.main_panel.dock_right()
         server.scene.set_up_direction("+z")
         server.scene.configure_default_lights(cast_shadow=self.shadows)
         self.nz = max(1, round(float(c["height"]) / float(c["cell_z"])))
