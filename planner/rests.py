@@ -8,18 +8,19 @@ when the object stays in it on a flat floor by itself:
 - its bottom layer carries it: the centre of mass lies at least :data:`REST_MARGIN` inside
   the convex hull of the points within :data:`BOTTOM_LAYER` of its lowest point (the layer
   the planner's stability test counts as contact; its margin there is smaller, 5 mm);
-- it does not tip out of the pose: tilted by :data:`TILT` in any direction, its centre of
-  mass sinks by at most :data:`TIP_SINK` (a tapered cup or a mug on its side sinks
-  millimetres and rolls over; a can or a bottle on its flank is neutral: it stays unless
-  pushed, like an apple standing);
+- it falls back into the pose: tilted by :data:`TILT` in any direction, its centre of mass
+  rises by at least :data:`MIN_RISE` (a tapered cup or a mug on its side sinks millimetres
+  and rolls over; a can, a bottle or an apple on its flank is neutral, and rolls: in physics
+  lying cans and bottles drifted on the pile and tilted what was placed on them);
 - it stays on a sloping support: its tipping angle, the slope at which its centre of mass
   passes over the nearest edge of the bottom layer (``atan(margin / height of the centre of
   mass)``), is at least :data:`MIN_TIP_ANGLE`. A book, a DVD case or a chocolate bar on
   its edge tips at 9-14 deg and falls over on a pile (in physics such placements drifted
   most); a box on its side tips at 20 deg and more.
 
-A box lies on any face, a can or a bottle on its flank; a bowl on its rim, a plate, a book
-on edge or a cup on its side do not. Of quarter turns with the same height and footprint (a ball
+A box lies on any face, a potted-meat tin or a mustard bottle on its broad side; a can, a
+bottle or a jar on its round flank, a bowl on its rim, a plate, a book on edge or a cup on
+its side do not. Of quarter turns with the same height and footprint (a ball
 turned, a cube on another face, a mug on its left or right side) only the steadiest (the
 one whose centre of mass rises most when tilted) is kept: the others would only cost
 planning time.
@@ -54,8 +55,8 @@ REST_MARGIN = 0.01
 TILT = math.radians(10.0)
 """Tilt of the stay-in-pose test [rad] (:func:`tilt_rise`)."""
 
-TIP_SINK = 0.0005
-"""Largest sink [m] of the centre of mass under :data:`TILT` of a pose that is kept
+MIN_RISE = 0.0005
+"""Smallest rise [m] of the centre of mass under :data:`TILT` of a pose that is kept
 (``objectlib.pose.ROLL_RISE``: what rises less than that rolls)."""
 
 MIN_TIP_ANGLE = math.radians(15.0)
@@ -128,7 +129,7 @@ def tilt_rise(mesh: TriangleMesh, pose: Quaternion, angle: float = TILT,
 def resting_poses(mesh: TriangleMesh, cell_z: float) -> tuple[Quaternion, ...]:
     """The poses ``mesh`` may rest in: :data:`UPRIGHT` first, then, in the order of
     :data:`QUARTER_TURNS`, each quarter turn that holds its centre of mass
-    :data:`REST_MARGIN` inside its bottom layer, sinks at most :data:`TIP_SINK` when
+    :data:`REST_MARGIN` inside its bottom layer, rises by at least :data:`MIN_RISE` when
     tilted and tips at no less than :data:`MIN_TIP_ANGLE`, the steadiest of those with the
     same height (within a z voxel ``cell_z`` [m]) and footprint (within
     :data:`SAME_FOOTPRINT`), none the same as upright."""
@@ -148,7 +149,7 @@ def resting_poses(mesh: TriangleMesh, cell_z: float) -> tuple[Quaternion, ...]:
                 or tipping_angle(mesh, pose) < MIN_TIP_ANGLE:
             continue
         rise = tilt_rise(mesh, pose)
-        if rise >= -TIP_SINK:
+        if rise >= MIN_RISE:
             candidates.append((rise, order, pose, extent))
     kept: list[tuple[int, Quaternion, np.ndarray]] = []
     for _, order, pose, extent in sorted(candidates, key=lambda c: (-c[0], c[1])):

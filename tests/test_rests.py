@@ -18,10 +18,10 @@ from planner.packer import Packer, PackerConfig
 from planner.placement import make_placement
 from planner.rasterize import shape_from_mesh
 from planner.rests import (
+    MIN_RISE,
     MIN_TIP_ANGLE,
     QUARTER_TURNS,
     REST_MARGIN,
-    TIP_SINK,
     UPRIGHT,
     quaternion_matrix,
     resting_poses,
@@ -61,17 +61,18 @@ def test_a_book_does_not_stand_on_its_edge_a_brick_lies_on_its_side() -> None:
     assert side in resting_poses(brick, CONTAINER.cell_z)
 
 
-def test_boxes_and_cans_lie_on_their_sides_balls_cubes_and_plates_do_not() -> None:
+def test_boxes_lie_on_their_sides_cans_balls_cubes_and_plates_do_not() -> None:
     poses = resting_poses(_box(0.10, 0.05, 0.03), CONTAINER.cell_z)
     assert poses == (UPRIGHT, QUARTER_TURNS[0], QUARTER_TURNS[2])  # -x and -y: the same
     heights = [np.ptp((_box(0.10, 0.05, 0.03).vertices @ quaternion_matrix(q).T)[:, 2])
                for q in poses]
     np.testing.assert_allclose(heights, [0.03, 0.05, 0.10])
     assert resting_poses(_box(0.05, 0.05, 0.05), CONTAINER.cell_z) == (UPRIGHT,)
-    # a can lies on its flank: the bottom 1 cm of a 3 cm radius is a 4.5 cm wide strip
+    # a can on its flank: the bottom 1 cm of a 3 cm radius is a 4.5 cm wide strip that holds
+    # it, but it rolls (tilted, it does not rise back)
     can = _mesh(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32))
-    assert len(resting_poses(can, CONTAINER.cell_z)) == 2
     assert support_margin(can, QUARTER_TURNS[0]) >= REST_MARGIN
+    assert resting_poses(can, CONTAINER.cell_z) == (UPRIGHT,)
     ball = _mesh(trimesh.creation.icosphere(subdivisions=3, radius=0.04))
     assert resting_poses(ball, CONTAINER.cell_z) == (UPRIGHT,)  # turned, the same block
     # a plate on edge: its bottom layer is a strip 1 cm wide, the centre 5 mm inside it
@@ -90,10 +91,10 @@ def test_a_cone_rests_on_its_base_not_on_its_tip_or_flank() -> None:
     assert resting_poses(cone, CONTAINER.cell_z) == (UPRIGHT,)
 
 
-def test_a_tapered_cup_on_its_side_tips_over_a_can_stays() -> None:
+def test_a_tapered_cup_on_its_side_tips_over_a_can_rolls_a_box_falls_back() -> None:
     """A tumbler (4 cm radius at the rim, 2.5 cm at the foot) laid on its side has a broad
     bottom strip, but tilted it sinks by millimetres: it rolls onto its flank and away. A
-    can is neutral there (it stays unless pushed); a box rises (it falls back)."""
+    can is neutral there (it rolls when pushed); a box rises (it falls back)."""
     angles = np.linspace(0.0, 2 * np.pi, 48, endpoint=False)
     rings = [np.column_stack([r * np.cos(angles), r * np.sin(angles), np.full(48, z)])
              for r, z in ((0.025, 0.0), (0.04, 0.10))]
@@ -101,11 +102,11 @@ def test_a_tapered_cup_on_its_side_tips_over_a_can_stays() -> None:
     vertices, faces = trimesh.remesh.subdivide_to_size(hull.vertices, hull.faces, 0.005)
     tumbler = TriangleMesh(np.asarray(vertices), np.asarray(faces))
     assert support_margin(tumbler, QUARTER_TURNS[0]) >= REST_MARGIN  # the strip holds it
-    assert tilt_rise(tumbler, QUARTER_TURNS[0]) < -TIP_SINK  # but it tips out of the pose
+    assert tilt_rise(tumbler, QUARTER_TURNS[0]) < -MIN_RISE  # but it tips out of the pose
     assert resting_poses(tumbler, CONTAINER.cell_z) == (UPRIGHT,)
     can = _mesh(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32))
-    assert abs(tilt_rise(can, QUARTER_TURNS[0])) < TIP_SINK
-    assert tilt_rise(_box(0.10, 0.05, 0.03), QUARTER_TURNS[0]) > 0.002
+    assert abs(tilt_rise(can, QUARTER_TURNS[0])) < MIN_RISE
+    assert tilt_rise(_box(0.10, 0.05, 0.03), QUARTER_TURNS[0]) > 0.002 > MIN_RISE
 
 
 def test_the_bottom_layer_is_the_stability_tests() -> None:
@@ -253,44 +254,23 @@ def test_in_physics_lying_placements_come_to_rest_as_planned(
 
 
 
-def test_in_physics_lying_cans_stay_where_planned(
+def test_in_robot_mode_the_arm_places_boxes_it_was_presented_lying(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """A can laid on its flank (its 1 cm bottom strip holds the centre of mass) does not roll
-    away from its planned place (on the standing ones: no room for another to stand)."""
+    """Robot mode: the staging table presents a box the plan lays down in that pose
+    (:mod:`twin.grip`); the arm picks it from its top and puts it down lying as planned."""
     monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
-    _assert_lying_cans_realised(_cans(tmp_path / "objects"), tmp_path / "run", "physics")
-
-
-def _cans(folder: Path) -> Path:
-    folder.mkdir()
-    trimesh.creation.cylinder(radius=0.03, height=0.10, sections=48).export(folder / "can.obj")
-    (folder / "manifest.json").write_text(json.dumps([
-        {"name": "can", "file": "can.obj", "upright": "as_is", "density": 600}]))
-    return folder
-
-
-def _assert_lying_cans_realised(objects: Path, out: Path, mode: str) -> None:
-    """Eight cans in a bin with room for four standing and two lying on them: the lying
-    ones come to rest within 1 cm and 5 deg of their plan."""
-    assert main(["pack", "--method", "sdf_poses", "--mode", mode, "--no-rehearse",
-                 "--objects", str(objects), "--container", "0.16x0.16x0.17", "--length", "8",
+    objects = _tall_boxes(tmp_path / "objects")
+    out = tmp_path / "run"
+    assert main(["pack", "--method", "sdf_poses", "--mode", "robot", "--no-rehearse",
+                 "--objects", str(objects), "--container", "0.16x0.16x0.14", "--length", "10",
                  "--out", str(out)]) == 0
     lying = [s for s in read_run(out).steps if s.get("placement") and "rest" in s["placement"]]
-    assert len(lying) >= 2, "fewer than two cans on their sides"
+    assert len(lying) >= 2, "fewer than two boxes on their sides"
     for step in lying:
         assert step["success"], step["execution"].get("error")
         assert step["execution"]["position_drift"] < 0.01
         assert step["execution"]["tilt"] < math.radians(5)
-        if mode == "robot":  # the cup carried it: a can's weight, 1.7 N, at the least
-            assert step["execution"]["max_cup_load"] > 1.5
-
-
-def test_in_robot_mode_the_arm_places_cans_it_was_presented_lying(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Robot mode: the staging table presents a can the plan lays down on its flank
-    (:mod:`twin.grip`); the arm picks it from the flank and puts it down lying as planned."""
-    monkeypatch.setenv("SDFPACK_CACHE", str(tmp_path / "cache"))
-    _assert_lying_cans_realised(_cans(tmp_path / "objects"), tmp_path / "run", "robot")
+        assert step["execution"]["max_cup_load"] > 0.5  # the cup carried a box's weight
 
 
 def test_the_paired_comparison_counts_cases_won_and_lost(
