@@ -24,7 +24,7 @@ from planner.errors import PlannerError
 from planner.packer import ORDERS
 from sdfpack.bench_build import build_counts
 from sdfpack.bench_records import CaseRecord, load_records
-from sdfpack.bench_twin import DRIFT_LIMIT, TILT_LIMIT_DEG
+from sdfpack.bench_twin import is_realised
 
 
 @dataclass(frozen=True)
@@ -56,8 +56,7 @@ def pose_drift(records: list[CaseRecord], order: str, method: str,
     if not drifts:
         return None
     values = np.array(drifts)
-    realised = np.mean([d <= DRIFT_LIMIT and math.degrees(t) <= TILT_LIMIT_DEG
-                        for d, t in zip(drifts, tilts, strict=True)])
+    realised = np.mean([is_realised(d, t) for d, t in zip(drifts, tilts, strict=True)])
     return PoseDrift(len(drifts), float(realised), float(np.median(values)),
                      float(np.percentile(values, 95)), float(values.max()))
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -47,18 +48,11 @@ def stale_records(records: Iterable[CaseRecord], build: str) -> list[CaseRecord]
 
 def describe_records(records: Iterable[CaseRecord]) -> str:
     """A short list of which (order, method) pairs and how many cases ``records`` hold."""
-    counts: dict[tuple[str, str], int] = {}
-    for record in records:
-        key = (record.order, record.method)
-        counts[key] = counts.get(key, 0) + 1
+    counts = Counter((record.order, record.method) for record in records)
     parts = [f"{method} {order} x{count}" for (order, method), count in sorted(counts.items())]
     return ", ".join(parts[:4]) + (", ..." if len(parts) > 4 else "")
 
 
 def build_counts(records: Iterable[CaseRecord]) -> dict[str, int]:
     """How many records each build made (``"unknown"`` for records without one)."""
-    counts: dict[str, int] = {}
-    for record in records:
-        key = record.build or "unknown"
-        counts[key] = counts.get(key, 0) + 1
-    return counts
+    return dict(Counter(record.build or "unknown" for record in records))

@@ -183,6 +183,12 @@ class TwinWorker:
         self.pool.close()
 
 
+def is_realised(drift: float, tilt: float) -> bool:
+    """Whether a placement that drifted ``drift`` [m] and tilted ``tilt`` [rad] came to rest
+    as planned (within :data:`DRIFT_LIMIT` and :data:`TILT_LIMIT_DEG`)."""
+    return drift <= DRIFT_LIMIT and math.degrees(tilt) <= TILT_LIMIT_DEG
+
+
 def _twin_metrics(steps: list[dict], totals: Counter[str], step_volumes: list[float],
                   decisions: int, episode_time: float, left: int,
                   build_time: float) -> TwinMetrics:
@@ -190,8 +196,7 @@ def _twin_metrics(steps: list[dict], totals: Counter[str], step_volumes: list[fl
     drifts = tuple(float(s["position_drift"]) for s in executed)
     tilts = tuple(float(s["tilt"]) for s in executed)
     lying = tuple(bool(s.get("lying", False)) for s in executed)
-    realised = sum(d <= DRIFT_LIMIT and math.degrees(t) <= TILT_LIMIT_DEG
-                   for d, t in zip(drifts, tilts, strict=True))
+    realised = sum(is_realised(d, t) for d, t in zip(drifts, tilts, strict=True))
     set_aside = sum(bool(s.get("set_aside")) for s in steps)
     errors = [str(s.get("error", "")) for s in steps]
     failed_picks = sum(e.startswith("pick failed") for e in errors)

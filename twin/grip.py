@@ -33,6 +33,8 @@ class Grip:
         offset: ``float64[3]`` that contact relative to the object's origin with the object
             turned into ``rest`` (before any yaw) [m].
         lowest: height [m] of the turned object's lowest point relative to its origin.
+        middle_xy: ``float64[2]`` the middle of the turned object's footprint relative to its
+            origin (zero upright: the upright frame is centred in x and y) [m].
         hang: how far [m] the turned object reaches below the contact.
         radius: how far [m] the turned object reaches sideways from the contact.
     """
@@ -41,6 +43,7 @@ class Grip:
     suction_point: np.ndarray
     offset: np.ndarray
     lowest: float
+    middle_xy: np.ndarray
     hang: float
     radius: float
 
@@ -84,12 +87,13 @@ def grip_for(pieces: Sequence[np.ndarray], com: np.ndarray, suction_point: np.nd
         offset = contact
         lowest = float(points[:, 2].min())
         hang = float(contact[2])  # the upright frame's z starts at the object's bottom
+        middle = np.zeros(2)
         turned = points
     else:
         rotation = quaternion_matrix(rest)
         turned = points @ rotation.T
         centre = rotation @ np.asarray(com, dtype=float)
-        top = top_above([np.asarray(p, dtype=float) @ rotation.T for p in pieces], centre[:2])
+        top = top_above([np.asarray(p) @ rotation.T for p in pieces], centre[:2])
         if top is None:  # nothing above the centre of mass: the highest point nearest it
             near = np.argsort(np.hypot(*(turned[:, :2] - centre[:2]).T))[:8]
             offset = turned[near[np.argmax(turned[near, 2])]].copy()
@@ -98,7 +102,9 @@ def grip_for(pieces: Sequence[np.ndarray], com: np.ndarray, suction_point: np.nd
         top = float(offset[2])
         contact = rotation.T @ offset
         lowest = float(turned[:, 2].min())
+        middle = (turned[:, :2].min(axis=0) + turned[:, :2].max(axis=0)) / 2
         hang = float(top - lowest)
     reach = turned[:, :2] - offset[:2]
-    return Grip(rest=rest, suction_point=contact, offset=offset, lowest=lowest, hang=hang,
+    return Grip(rest=rest, suction_point=contact, offset=offset, lowest=lowest,
+                middle_xy=middle, hang=hang,
                 radius=float(np.hypot(reach[:, 0], reach[:, 1]).max()))

@@ -15,7 +15,7 @@ import math
 import mujoco
 import numpy as np
 
-from planner.rests import UPRIGHT, Quaternion, quaternion_matrix
+from planner.rests import UPRIGHT, Quaternion
 from twin.cell import Cell
 from twin.grip import Grip, grip_for
 from twin.ik import ArmIK, UnreachableError, tool_target
@@ -65,9 +65,9 @@ class Picking:
         sx, sy = self.cell.layout.staging_center_xy
         z = self.cell.layout.staging_z + 0.001
         if rest != UPRIGHT:
-            turned = self.hull_points[index] @ quaternion_matrix(rest).T
-            middle = (turned[:, :2].min(axis=0) + turned[:, :2].max(axis=0)) / 2
-            sx, sy, z = sx - middle[0], sy - middle[1], z - self._grip(index).lowest
+            grip = self._grip(index)
+            sx, sy = sx - grip.middle_xy[0], sy - grip.middle_xy[1]
+            z -= grip.lowest
         qadr, vadr = self._qadr(index), self._vadr(index)
         self._activate(index, True)
         self.data.qpos[qadr:qadr + 3] = [sx, sy, z]
