@@ -16,7 +16,7 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.errors import UnknownNameError
 from planner.feasibility import FeasibilityMap
-from planner.shapes import ObjectShape, OrientedShape
+from planner.shapes import DEFAULT_YAWS, FULL_TURN_YAWS, ObjectShape, OrientedShape
 
 
 @dataclass(frozen=True)
@@ -293,6 +293,8 @@ HEURISTICS: dict[str, HeuristicFn] = {
     "sdf_poses": sdf_min,
     "sdf_poses_free": sdf_min,
     "sdf_poses_fallback": sdf_min,
+    "sdf_yaws8": sdf_min,
+    "sdf_turns": sdf_min,
 }
 """Placement heuristics by name. Genetic-DBL (an order search) lives in planner.genetic."""
 
@@ -308,10 +310,18 @@ class Turning:
             is a z voxel of the height term at ``gamma`` = 1): it must beat the best upright
             placement by this much. SDF-Min's TSDF term is lowest for an object lying flat,
             which spends floor the objects after it need.
+        only_if_stuck_with_buffer: as ``only_if_stuck``, but only with a buffer (decreasing
+            or controllable order); in fixed order every pose is scored.
     """
 
     only_if_stuck: bool = False
     cost: float = 0.0
+    only_if_stuck_with_buffer: bool = False
+
+    def stuck_only(self, order: str) -> bool:
+        """Whether in buffer setting ``order`` the other poses are tried only for an object
+        with no feasible upright placement."""
+        return self.only_if_stuck or (self.only_if_stuck_with_buffer and order != "fixed")
 
 
 TURN_COST = 10.0
@@ -322,15 +332,36 @@ TURNING: dict[str, Turning] = {
     "sdf_poses": Turning(cost=TURN_COST),
     "sdf_poses_free": Turning(),
     "sdf_poses_fallback": Turning(only_if_stuck=True),
+    "sdf_turns": Turning(cost=TURN_COST, only_if_stuck_with_buffer=True),
 }
 """The methods that may also lay an object down, and how; the others plan upright only.
 ``sdf_poses_free`` and ``sdf_poses_fallback`` are ``sdf_poses``'s ablation rows (no turn
-cost; other poses only when stuck)."""
+cost; other poses only when stuck). ``sdf_turns``, the project's own method, scores every
+pose in fixed order and falls back to them with a buffer, at :data:`FULL_TURN_YAWS`."""
 
 TURNING_METHODS = frozenset(TURNING)
 """Methods whose shapes need the resting poses besides the upright one."""
 
-NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", *TURNING})
+METHOD_YAWS: dict[str, tuple[float, ...]] = {
+    "sdf_yaws8": FULL_TURN_YAWS,
+    "sdf_turns": FULL_TURN_YAWS,
+}
+"""The methods that plan at other yaws than :data:`planner.shapes.DEFAULT_YAWS`."""
+
+
+def method_yaws(method: str) -> tuple[float, ...]:
+    """The yaws [rad] method ``method`` plans at."""
+    return METHOD_YAWS.get(method, DEFAULT_YAWS)
+
+
+def yaws_for(methods: Iterable[str]) -> tuple[float, ...]:
+    """The yaws [rad] shapes need for every method of ``methods`` (each plans only at its
+    own, :func:`method_yaws`)."""
+    wanted = {y for m in methods for y in method_yaws(m)}
+    return tuple(sorted(wanted)) or DEFAULT_YAWS
+
+
+NEEDS_TSDF = frozenset({"sdf", "sdf_no_balance", "sdf_yaws8", *TURNING})
 """Methods whose score reads the TSDF (every turning method is SDF-Min)."""
 
 
@@ -346,6 +377,8 @@ METHOD_LABELS: dict[str, str] = {
     "sdf_no_balance": "SDF-Min w/o size balancing", "sdf_poses": "SDF-Min + resting poses",
     "sdf_poses_free": "SDF-Min + resting poses, no turn cost",
     "sdf_poses_fallback": "SDF-Min + resting poses if stuck",
+    "sdf_yaws8": "SDF-Min at 8 yaws",
+    "sdf_turns": "SDF-Turns (8 yaws, resting poses)",
 }
 """Display names of the methods, in the order reports list them (the paper's tables)."""
 

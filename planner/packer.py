@@ -6,6 +6,7 @@ all call ``propose(heightmap, buffer)`` with their latest scan and ``commit(plac
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -52,6 +53,9 @@ class PackerConfig:
         keep_maps: return the cost maps of every evaluated orientation (for viewers).
         seed: seed of the random generator (Random heuristic).
         device: torch device for the TSDF (None: CUDA when available, else CPU).
+        yaws: the yaws [rad] to plan at among each shape's (compared modulo 2 pi); None:
+            all of them. Shapes loaded for several methods hold the union of their yaws
+            (:func:`planner.heuristics.yaws_for`); each method plans at its own.
     """
 
     method: str = "sdf"
@@ -64,6 +68,7 @@ class PackerConfig:
     keep_maps: bool = True
     seed: int = 0
     device: str | None = None
+    yaws: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.method not in HEURISTICS:
@@ -76,6 +81,16 @@ class PackerConfig:
                 raise InvalidInputError(f"{name} must be a positive integer, got {value!r}")
         if not self.truncation > 0:
             raise InvalidInputError(f"truncation must be positive, got {self.truncation}")
+        if self.yaws is not None:
+            if not self.yaws or not all(math.isfinite(float(y)) for y in self.yaws):
+                raise InvalidInputError(f"yaws must be finite radians, got {self.yaws!r}")
+            object.__setattr__(self, "yaws", tuple(float(y) for y in self.yaws))
+
+    def plans_at(self, yaw: float) -> bool:
+        """Whether the packer plans at ``yaw`` [rad] (one of :attr:`yaws` modulo 2 pi)."""
+        if self.yaws is None:
+            return True
+        return any(abs(math.remainder(yaw - y, 2 * math.pi)) < 1e-6 for y in self.yaws)
 
     @property
     def capacity(self) -> int:
@@ -244,9 +259,14 @@ class Packer:
         cfg = self.config
         found = False
         turning = self._turning
+        stuck_only = turning is not None and turning.stuck_only(cfg.order)
+        planned = False
         for yaw_index, oriented in enumerate(shape.orientations):  # the upright ones first
-            if not oriented.upright and (turning is None or (turning.only_if_stuck and found)):
+            if not oriented.upright and (turning is None or (stuck_only and found)):
                 break
+            if not cfg.plans_at(oriented.yaw):
+                continue
+            planned = planned or oriented.upright
             fmap = feasibility_map(heightmap, self.container, oriented, cfg.stability)
             if fmap is None:
                 continue
@@ -278,6 +298,11 @@ class Packer:
                         rest=oriented.rest,
                     )
                 )
+        if not planned:
+            raise InvalidInputError(
+                f"object '{shape.name}' has no upright orientation at the planner's yaws "
+                f"{[round(y, 4) for y in cfg.yaws or ()]}"
+            )
         return found
 
     def commit(self, placement: Placement) -> np.ndarray:

@@ -14,6 +14,10 @@ from planner.rests import UPRIGHT, Quaternion
 DEFAULT_YAWS: tuple[float, ...] = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)
 """Default in-plane rotations in [rad] (paper: every pi/4 in [0, pi))."""
 
+FULL_TURN_YAWS: tuple[float, ...] = tuple(k * math.pi / 4 for k in range(8))
+"""Every pi/4 in [0, 2 pi): the default yaws and their half turns, which differ from them
+for an object whose footprint is not symmetric under a half turn (a drill, a mug)."""
+
 
 @dataclass(frozen=True)
 class OrientedShape:

@@ -22,7 +22,7 @@ import numpy as np
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError, ObjectTooLargeError, UnknownNameError
 from planner.feasibility import apply_placement
-from planner.heuristics import TURNING_METHODS
+from planner.heuristics import TURNING_METHODS, method_yaws
 from planner.meshgen import rotation_z
 from planner.packer import Packer, PackerConfig, Proposal
 from planner.placement import Placement
@@ -167,7 +167,7 @@ def _shapes(job: Job, objects: Mapping[str, PlannableObject],
             error = UnknownNameError("object", name, objects)
             raise JobError(str(job.source.name), f"buffer.{k}", str(error))
         try:
-            shapes.append(objects[name].planner_shape(container, DEFAULT_YAWS))
+            shapes.append(objects[name].planner_shape(container, method_yaws(job.method)))
         except ObjectTooLargeError as exc:
             raise JobError(str(job.source.name), f"buffer.{k}", str(exc)) from None
     return shapes

@@ -19,7 +19,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from planner.heuristics import turns_objects
+from planner.heuristics import turns_objects, yaws_for
 from sdfpack.bench_args import BenchSettings
 from sdfpack.bench_backends import make_backend, schedule, with_traceback
 from sdfpack.bench_records import CaseRecord, write_record
@@ -108,7 +108,8 @@ def execute(settings: BenchSettings, ctx: WorkerContext, tasks: Sequence[Task],
             init = WorkerInit(settings.objects, settings.container, ctx.sequences,
                               settings.buffer, settings.seed, settings.mode, ctx.twin,
                               os.environ.get(FAULT_ENV) or None,
-                              rests=turns_objects(settings.methods))
+                              rests=turns_objects(settings.methods),
+                              yaws=yaws_for(settings.methods))
             backend = make_backend(settings, init, min(settings.workers, len(tasks)))
             try:
                 schedule(backend, tasks, done, retry, settings.case_timeout)

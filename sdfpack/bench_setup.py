@@ -15,7 +15,7 @@ from rich.console import Console
 
 from planner.errors import InputFileError, InvalidInputError, UnknownNameError
 from planner.fileio import check_writable
-from planner.heuristics import turns_objects
+from planner.heuristics import turns_objects, yaws_for
 from planner.sequences import SequenceSet, generate_sequences, load_sequences, save_sequences
 from planner.shapes import ObjectShape
 from sdfpack.bench_args import (
@@ -184,7 +184,7 @@ def prepare_run(settings: BenchSettings, console: Console
         InvalidInputError: bad sequences, an unavailable method or another run's ``--out``.
     """
     check_writable(settings.out, folder=True)  # a file in the way fails before any work
-    loaded = load_object_set(settings.objects, settings.container,
+    loaded = load_object_set(settings.objects, settings.container, yaws_for(settings.methods),
                              rests=turns_objects(settings.methods))
     for warning in loaded.warnings:
         console.print(f"[yellow]warning[/] {warning}")

@@ -10,9 +10,10 @@ from dataclasses import dataclass
 
 from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, run_episode
+from planner.heuristics import method_yaws
 from planner.packer import PackerConfig
 from planner.sequences import SequenceSet
-from planner.shapes import ObjectShape
+from planner.shapes import DEFAULT_YAWS, ObjectShape
 from planner.threads import limit_threads
 from sdfpack.bench_args import (
     GENETIC,
@@ -78,7 +79,7 @@ def run_case(ctx: WorkerContext, task: Task) -> CaseRecord:
     seed = case_seed(ctx.seed, task.case)
     method = "dblf" if task.method == GENETIC else task.method
     config = PackerConfig(method=method, order=task.order, buffer_size=ctx.buffer, seed=seed,
-                          keep_maps=False)
+                          keep_maps=False, yaws=method_yaws(method))
     start = time.perf_counter()
     if task.method == GENETIC:
         from planner.genetic import run_genetic_episode
@@ -119,6 +120,7 @@ class WorkerInit:
     twin: TwinOptions | None = None
     fault: str | None = None
     rests: bool = False
+    yaws: tuple[float, ...] = DEFAULT_YAWS
 
 
 class CaseRunner:
@@ -129,7 +131,8 @@ class CaseRunner:
         limit_threads(1)
         source_build()  # the digest of the code as this worker started (stamped on records)
         if shapes is None:
-            shapes = load_object_set(init.objects, init.container, rests=init.rests).shapes
+            shapes = load_object_set(init.objects, init.container, init.yaws,
+                                     rests=init.rests).shapes
         self.init = init
         self.ctx = WorkerContext(init.container, shapes, init.sequences, init.buffer,
                                  init.seed, init.mode, init.objects, init.twin)

@@ -28,6 +28,7 @@ from objectlib.records import ImportOptions
 from planner.container import ContainerSpec
 from planner.episode import StepRecord, run_episode
 from planner.errors import InvalidInputError
+from planner.heuristics import method_yaws
 from planner.metrics import PackingMetrics, compute_metrics
 from planner.packer import PackerConfig
 from planner.shapes import ObjectShape
@@ -242,13 +243,16 @@ def run_twin_case(worker: TwinWorker, method: str, order: str, buffer: int, case
         search_start = time.perf_counter()
         searched = run_genetic_episode(
             [base_shapes[n] for n in names], worker.container,
-            PackerConfig(method="dblf", buffer_size=buffer, seed=case_seed), seed=case_seed,
+            PackerConfig(method="dblf", buffer_size=buffer, seed=case_seed,
+                         yaws=method_yaws("dblf")), seed=case_seed,
             generations=GENETIC_GENERATIONS, population=GENETIC_POPULATION)
         search_time = time.perf_counter() - search_start
         names = genetic_order(names, searched.steps)
-        config = PackerConfig(method="dblf", order="fixed", buffer_size=buffer, seed=case_seed)
+        config = PackerConfig(method="dblf", order="fixed", buffer_size=buffer, seed=case_seed,
+                              yaws=method_yaws("dblf"))
     else:
-        config = PackerConfig(method=method, order=order, buffer_size=buffer, seed=case_seed)
+        config = PackerConfig(method=method, order=order, buffer_size=buffer, seed=case_seed,
+                              yaws=method_yaws(method))
     twin, metrics, plan_times = worker.run(names, base_shapes, config, seed, case, universe)
     if search_time:
         metrics = replace(metrics, time_per_object=(sum(plan_times) + search_time)

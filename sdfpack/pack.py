@@ -19,7 +19,7 @@ from planner.container import ContainerSpec
 from planner.episode import EpisodeResult, StepRecord, run_episode
 from planner.errors import InputFileError, InvalidInputError, PlannerError, UnknownNameError
 from planner.fileio import check_writable
-from planner.heuristics import turns_objects
+from planner.heuristics import method_yaws, turns_objects
 from planner.packer import Packer, PackerConfig
 from planner.sequences import generate_sequences, load_sequences
 from planner.shapes import ObjectShape
@@ -164,7 +164,8 @@ def run_pack(args: argparse.Namespace, console: Console) -> int:
 
         check_in_view(camera, container)
     config = PackerConfig(method=args.method, order=args.order, buffer_size=args.buffer)
-    loaded = load_object_set(args.objects, container, rests=turns_objects([args.method]))
+    loaded = load_object_set(args.objects, container, method_yaws(args.method),
+                             rests=turns_objects([args.method]))
     for warning in loaded.warnings:
         console.print(f"[yellow]warning:[/] {warning}")
     sequence = _sequence(args, loaded.shapes)

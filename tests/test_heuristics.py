@@ -76,11 +76,11 @@ def _rough_heightmap(container, seed=3):
 def test_registry_names():
     assert set(HEURISTICS) == {"sdf", "hm", "mta", "dblf", "first_fit", "random",
                                "sdf_no_tsdf", "sdf_no_tsdf_reg", "sdf_no_balance", "sdf_poses",
-                               "sdf_poses_free", "sdf_poses_fallback"}
+                               "sdf_poses_free", "sdf_poses_fallback", "sdf_yaws8", "sdf_turns"}
     assert get_heuristic("dblf") is dblf
     assert get_heuristic("sdf") is sdf_min
     assert frozenset({"sdf", "sdf_no_balance", "sdf_poses", "sdf_poses_free",
-                      "sdf_poses_fallback"}) == NEEDS_TSDF
+                      "sdf_poses_fallback", "sdf_yaws8", "sdf_turns"}) == NEEDS_TSDF
 
 
 @pytest.mark.parametrize("name", sorted(SDF_ABLATIONS))
