@@ -42,7 +42,10 @@ def _yaw(quat: np.ndarray) -> float:
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-def test_pick_and_place_lands_the_box_at_the_planned_pose() -> None:
+@pytest.mark.parametrize("yaw", [math.pi / 4, math.pi, 7 * math.pi / 4])
+def test_pick_and_place_lands_the_box_at_the_planned_pose(yaw: float) -> None:
+    """At a yaw of SDF-Min's and at two of the half turns ``sdf_turns`` adds (the tool
+    turns the short way, so 7 pi / 4 is -pi / 4)."""
     cell, _, data, arm, suction = _world()
     top = data.body("boxA").xpos + [0, 0, SIZE[2]]
     arm.move_to(top + [0, 0, 0.10], 0.0)
@@ -54,7 +57,6 @@ def test_pick_and_place_lands_the_box_at_the_planned_pose() -> None:
 
     origin = cell.T_world_container[:3, 3]
     planned = origin + [0.10, 0.15, 0.0]  # box bottom centre resting on the floor
-    yaw = math.pi / 4
     place_top = planned + [0, 0, SIZE[2]]
     arm.move_to(place_top + [0, 0, 0.30], yaw)
     arm.move_straight(place_top + [0, 0, 0.005], yaw)
@@ -65,7 +67,7 @@ def test_pick_and_place_lands_the_box_at_the_planned_pose() -> None:
 
     final = data.body("boxA")
     assert np.linalg.norm(final.xpos - planned) < 0.01
-    assert abs(_yaw(final.xquat) - yaw) < math.radians(5)
+    assert abs(math.remainder(_yaw(final.xquat) - yaw, 2 * math.pi)) < math.radians(5)
     assert np.linalg.norm(data.body("boxA").cvel) < 0.05  # at rest
     warnings = [i for i in range(len(data.warning)) if data.warning[i].number]
     assert warnings == []
