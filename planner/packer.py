@@ -261,12 +261,16 @@ class Packer:
         turning = self._turning
         stuck_only = turning is not None and turning.stuck_only(cfg.order)
         planned = False
+        scored: set[int] = set()  # first copies (ObjectShape.first_copy) scored so far
         for yaw_index, oriented in enumerate(shape.orientations):  # the upright ones first
             if not oriented.upright and (turning is None or (stuck_only and found)):
                 break
             if not cfg.plans_at(oriented.yaw):
                 continue
             planned = planned or oriented.upright
+            if shape.first_copy[yaw_index] in scored:
+                continue
+            scored.add(shape.first_copy[yaw_index])
             fmap = feasibility_map(heightmap, self.container, oriented, cfg.stability)
             if fmap is None:
                 continue

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -109,6 +110,20 @@ class ObjectShape:
             if not o.mask.any():
                 raise InvalidInputError(f"object '{self.name}': empty footprint at yaw {o.yaw:.3f}")
 
+    @cached_property
+    def first_copy(self) -> tuple[int, ...]:
+        """For each orientation, the index of the first one it copies (its own if none).
+
+        A copy has the same resting pose, heightmaps and centre of mass as an earlier
+        orientation (a half turn of a symmetric footprint, any yaw of a can): it is the same
+        placement, so the planner scores it once.
+        """
+        first: list[int] = []
+        for i, o in enumerate(self.orientations):
+            first.append(next((j for j in range(i) if first[j] == j
+                               and _same_placement(self.orientations[j], o)), i))
+        return tuple(first)
+
     @property
     def height(self) -> float:
         """Object height in [m]."""
@@ -143,3 +158,11 @@ class ObjectShape:
                 f"object '{self.name}' ({w:.3f} x {d:.3f} m) does not fit the "
                 f"{container.width:.3f} x {container.depth:.3f} m container floor at any yaw"
             )
+
+
+def _same_placement(a: OrientedShape, b: OrientedShape) -> bool:
+    """Whether two orientations look alike to the planner: one resting pose, equal
+    heightmaps, centres of mass within a micrometre."""
+    return (a.rest == b.rest and a.top.shape == b.top.shape
+            and math.dist(a.com_xy, b.com_xy) <= 1e-6
+            and np.array_equal(a.top, b.top) and np.array_equal(a.bottom, b.bottom))

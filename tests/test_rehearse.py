@@ -181,6 +181,7 @@ def test_after_flags_a_step_whose_object_is_not_where_planned(cell_and_job, plan
      "container.pose"),
     (lambda d: d["pick"]["pose"].update(translation=[2.5, 2.5, 0.0]), "pick.pose"),
     (lambda d: d.update(method="sdf_poses"), "sdf_poses"),  # no re-grasp in the cell
+    (lambda d: d.update(method="sdf_turns"), "sdf_turns"),
 ])
 def test_bad_jobs_are_one_line_errors_and_leave_no_output(cell_and_job, tmp_path: Path,
                                                           capsys, edit, field: str) -> None:
@@ -215,6 +216,27 @@ def test_bad_frames_are_one_line_errors(cell_and_job, tmp_path: Path, capsys, fr
     assert err.startswith("sdfpack rehearse: error: ") and "\n" not in err
     assert "depth_bad.npy" in err and expected in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_sdf_yaws8_is_planned_at_its_eight_yaws(cell_and_job, tmp_path: Path) -> None:
+    """The half turns reach the real-cell plan: the shapes carry 8 yaws, the plan one of them."""
+    from planner.shapes import FULL_TURN_YAWS
+    from realcell.job import load_job
+    from realcell.rehearse import _shapes, job_container
+
+    _, job, models = cell_and_job
+    copy = _job_copy(job, tmp_path)
+    _edit(copy, lambda d: d.update(method="sdf_yaws8"))
+    loaded = load_job(copy)
+    shapes = _shapes(loaded, models, job_container(loaded))
+    assert [len(s.orientations) for s in shapes] == [len(FULL_TURN_YAWS)] * len(BUFFER)
+    out = tmp_path / "out"
+    assert main(["rehearse", str(copy), "--out", str(out), "--no-rehearse"]) == 0
+    (step,) = read_plan(out).record["steps"]
+    x, y, z, w = step["pose_container"]["rotation_xyzw"]
+    assert abs(x) < 1e-6 and abs(y) < 1e-6  # upright
+    yaw = 2.0 * np.arctan2(z, w) % (2.0 * np.pi)
+    assert np.isclose(np.asarray(FULL_TURN_YAWS), yaw, atol=1e-6).any(), yaw
 
 
 def test_an_existing_output_directory_is_not_overwritten(cell_and_job, planned: Path,

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from planner import meshgen
 from planner.container import ContainerSpec
 from planner.errors import InvalidInputError
 from planner.heuristics import TURNING, method_yaws, yaws_for
@@ -105,11 +106,15 @@ def test_sdf_turns_scores_every_pose_in_fixed_order_and_falls_back_with_a_buffer
     assert len(rests) == 3
     shape = shape_from_mesh(mesh, "flat", CONTAINER, FULL_TURN_YAWS, rests=rests)
     empty = np.zeros((CONTAINER.nx, CONTAINER.ny), dtype=np.float32)
+    assert len(shape.orientations) == 8 * 3
+    upright = {shape.first_copy[i] for i, o in enumerate(shape.orientations) if o.upright}
+    assert len(upright) == 4  # a box's half turns are copies of its first four yaws
     fixed = Packer(CONTAINER, PackerConfig(method="sdf_turns")).propose(empty, [shape])
-    assert len(fixed.score_maps) == 8 * 3
+    assert len(fixed.score_maps) == len(set(shape.first_copy))
+    assert len({m.rest for m in fixed.score_maps}) == 3
     ctrl = Packer(CONTAINER, PackerConfig(method="sdf_turns", order="controllable"))
     maps = ctrl.propose(empty, [shape]).score_maps
-    assert len(maps) == 8 and all(m.rest == UPRIGHT for m in maps)
+    assert len(maps) == 4 and all(m.rest == UPRIGHT for m in maps)
 
 
 def test_the_cli_packs_and_benches_each_method_at_its_own_yaws(tmp_path: Path) -> None:
@@ -127,3 +132,25 @@ def test_the_cli_packs_and_benches_each_method_at_its_own_yaws(tmp_path: Path) -
     for case in (0, 1):  # SDF-Min plans at its 4 yaws though the shapes hold 8
         assert records[("sdf", case, "both")] == records[("sdf", case, "alone")]
         assert ("sdf_turns", case, "both") in records
+
+
+def test_copies_of_an_orientation_are_scored_once() -> None:
+    """A box's half turns are the placements of its first four yaws, a hexagonal prism's
+    every sixth of a turn likewise: each is scored once, so neither the score maps nor the
+    ranked candidates (which the twin rehearses in turn) repeat a placement."""
+    box = shape_from_mesh(meshgen.box(0.06, 0.04, 0.05), "box", CONTAINER, FULL_TURN_YAWS)
+    assert box.first_copy == (0, 1, 2, 3, 0, 1, 2, 3)
+    hook = shape_from_mesh(_hook(), "hook", CONTAINER, FULL_TURN_YAWS)
+    assert hook.first_copy == tuple(range(8))
+    hexagon = meshgen.extrude(meshgen.regular_polygon(0.05, 6), 0.05)
+    prism = shape_from_mesh(hexagon, "prism", CONTAINER, (0.0, math.pi / 3, math.pi / 2))
+    assert prism.first_copy[:2] == (0, 0) and prism.first_copy[2] == 2
+    floor = np.zeros((CONTAINER.nx, CONTAINER.ny), dtype=np.float32)
+    eight = Packer(CONTAINER, PackerConfig(method="sdf_yaws8", yaws=method_yaws("sdf_yaws8")))
+    proposal = eight.propose(floor, [box])
+    assert sorted(m.yaw_index for m in proposal.score_maps) == [0, 1, 2, 3]
+    placements = [(box.first_copy[c.yaw_index], c.ix, c.iy) for c in proposal.candidates]
+    assert len(set(placements)) == len(placements) == 10
+    assert len(eight.propose(floor, [hook]).score_maps) == 8
+    four = Packer(CONTAINER, PackerConfig(method="sdf")).propose(floor, [box]).chosen
+    assert eight.propose(floor, [box]).chosen == four
