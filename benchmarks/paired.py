@@ -2,7 +2,8 @@
 
 The benchmark's tables compare means; this prints, per order setting, how a method's packed
 volume compares with another's on each seeded case: the mean and median change, how many
-cases it wins, ties and loses, the time per decision of both, and the cases it loses most
+cases it wins, ties and loses (with a 95 % bootstrap interval over the cases on the change
+in mean volume), the time per decision of both, and the cases it loses most
 on (to look at with ``sdfpack pack --sequence``)::
 
     .venv/bin/python -m benchmarks.paired bench-out --method sdf_poses --against sdf
@@ -22,6 +23,16 @@ from sdfpack.bench_records import CaseRecord, load_records
 TIE = 1e-6  # [m^3]: volumes closer than 1 cm^3 are a tie
 
 
+def mean_change_interval(new: np.ndarray, old: np.ndarray, resamples: int = 2000,
+                         seed: int = 0) -> tuple[float, float]:
+    """95 % bootstrap interval [%] of the change in mean volume from ``old`` to ``new``
+    (paired per case), resampling whole cases."""
+    picks = np.random.default_rng(seed).integers(0, len(new), (resamples, len(new)))
+    changes = 100.0 * (new[picks].mean(axis=1) / old[picks].mean(axis=1) - 1.0)
+    low, high = np.percentile(changes, [2.5, 97.5])
+    return float(low), float(high)
+
+
 def paired(records: list[CaseRecord], method: str, against: str, order: str,
            worst: int = 3, first: int | None = None) -> list[str]:
     """The report lines of ``method`` against ``against`` in ``order`` on their common cases
@@ -35,6 +46,7 @@ def paired(records: list[CaseRecord], method: str, against: str, order: str,
     old = np.array([by[against, c].metrics.packed_volume for c in cases])
     change = (new - old) / old * 100.0
     diff = new - old
+    low, high = mean_change_interval(new, old)
     times = {m: 1e3 * float(np.median(np.concatenate(
         [by[m, c].plan_times for c in cases if by[m, c].plan_times] or [[np.nan]])))
         for m in (method, against)}
@@ -42,8 +54,8 @@ def paired(records: list[CaseRecord], method: str, against: str, order: str,
     ratio = times[method] / times[against]
     lines = [
         f"{order}: {len(cases)} cases, {method} vs {against}: mean volume {mean:+.1f}% "
-        f"(per case: median {np.median(change):+.1f}%, {change.min():+.1f}% to "
-        f"{change.max():+.1f}%)",
+        f"[{low:+.1f}, {high:+.1f}] (per case: median {np.median(change):+.1f}%, "
+        f"{change.min():+.1f}% to {change.max():+.1f}%)",
         f"  wins {int((diff > TIE).sum())}, ties {int((abs(diff) <= TIE).sum())}, "
         f"losses {int((diff < -TIE).sum())}; median time per decision "
         f"{times[method]:.1f} ms vs {times[against]:.1f} ms ({ratio:.2f}x)",

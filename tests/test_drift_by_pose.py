@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from benchmarks.drift_by_pose import pose_drift, settling_difference
@@ -47,3 +48,13 @@ def test_the_split_and_the_difference_count_the_right_placements() -> None:
     assert found.drift_p95 > 0.02
     assert settling_difference(records, "controllable", "sdf_poses", "sdf") is None
     assert not math.isnan(found.drift_p95_ci[0])
+
+
+def test_the_interval_of_the_mean_change_resamples_whole_cases() -> None:
+    from benchmarks.paired import mean_change_interval
+
+    old = np.array([10.0, 20.0, 30.0, 40.0])
+    assert mean_change_interval(old * 1.05, old) == pytest.approx((5.0, 5.0))
+    low, high = mean_change_interval(old + np.array([4.0, -2.0, 3.0, -1.0]), old)
+    # the mean rises by 4 / 100 = 4 %; a resample of whole cases stays within their spread
+    assert -10.0 <= low < 4.0 < high <= 40.0

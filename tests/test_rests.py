@@ -284,6 +284,9 @@ def test_the_paired_comparison_counts_cases_won_and_lost(
     assert paired([str(out), "--method", "sdf_poses"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("fixed: 3 cases, sdf_poses vs sdf: mean volume ")
+    mean = float(lines[0].split("mean volume ")[1].split("%")[0])
+    low, high = (float(v) for v in lines[0].split("[")[1].split("]")[0].split(", "))
+    assert low <= mean <= high  # the bootstrap interval over the cases holds the mean
     counts = [int(w) for w in lines[1].replace(",", " ").replace(";", " ").split()
               if w.isdigit()]
     assert sum(counts[:3]) == 3  # wins + ties + losses
