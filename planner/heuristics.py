@@ -310,18 +310,10 @@ class Turning:
             is a z voxel of the height term at ``gamma`` = 1): it must beat the best upright
             placement by this much. SDF-Min's TSDF term is lowest for an object lying flat,
             which spends floor the objects after it need.
-        only_if_stuck_with_buffer: as ``only_if_stuck``, but only with a buffer (decreasing
-            or controllable order); in fixed order every pose is scored.
     """
 
     only_if_stuck: bool = False
     cost: float = 0.0
-    only_if_stuck_with_buffer: bool = False
-
-    def stuck_only(self, order: str) -> bool:
-        """Whether in buffer setting ``order`` the other poses are tried only for an object
-        with no feasible upright placement."""
-        return self.only_if_stuck or (self.only_if_stuck_with_buffer and order != "fixed")
 
 
 TURN_COST = 10.0
@@ -332,12 +324,12 @@ TURNING: dict[str, Turning] = {
     "sdf_poses": Turning(cost=TURN_COST),
     "sdf_poses_free": Turning(),
     "sdf_poses_fallback": Turning(only_if_stuck=True),
-    "sdf_turns": Turning(cost=TURN_COST, only_if_stuck_with_buffer=True),
+    "sdf_turns": Turning(cost=TURN_COST),
 }
 """The methods that may also lay an object down, and how; the others plan upright only.
 ``sdf_poses_free`` and ``sdf_poses_fallback`` are ``sdf_poses``'s ablation rows (no turn
-cost; other poses only when stuck). ``sdf_turns``, the project's own method, scores every
-pose in fixed order and falls back to them with a buffer, at :data:`FULL_TURN_YAWS`."""
+cost; other poses only when stuck). ``sdf_turns``, the project's own method, is
+``sdf_poses`` at :data:`FULL_TURN_YAWS` (``sdf_yaws8`` is SDF-Min there)."""
 
 TURNING_METHODS = frozenset(TURNING)
 """Methods whose shapes need the resting poses besides the upright one."""

@@ -259,7 +259,7 @@ class Packer:
         cfg = self.config
         found = False
         turning = self._turning
-        stuck_only = turning is not None and turning.stuck_only(cfg.order)
+        stuck_only = turning is not None and turning.only_if_stuck
         planned = False
         scored: set[int] = set()  # first copies (ObjectShape.first_copy) scored so far
         for yaw_index, oriented in enumerate(shape.orientations):  # the upright ones first

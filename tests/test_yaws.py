@@ -96,10 +96,8 @@ def test_the_packer_plans_only_at_its_yaws_and_names_a_shape_without_them() -> N
             PackerConfig(yaws=bad)
 
 
-def test_sdf_turns_scores_every_pose_in_fixed_order_and_falls_back_with_a_buffer() -> None:
-    turns = TURNING["sdf_turns"]
-    assert not turns.stuck_only("fixed")
-    assert turns.stuck_only("controllable") and turns.stuck_only("decreasing")
+def test_sdf_turns_scores_every_pose_and_the_fallback_only_when_stuck() -> None:
+    assert TURNING["sdf_turns"] == TURNING["sdf_poses"]  # at 8 yaws instead of 4
     mesh = trimesh.creation.box(extents=(0.10, 0.05, 0.03))  # lying flat: two side poses
     mesh = TriangleMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces))
     rests = resting_poses(mesh, CONTAINER.cell_z)
@@ -109,12 +107,14 @@ def test_sdf_turns_scores_every_pose_in_fixed_order_and_falls_back_with_a_buffer
     assert len(shape.orientations) == 8 * 3
     upright = {shape.first_copy[i] for i, o in enumerate(shape.orientations) if o.upright}
     assert len(upright) == 4  # a box's half turns are copies of its first four yaws
-    fixed = Packer(CONTAINER, PackerConfig(method="sdf_turns")).propose(empty, [shape])
-    assert len(fixed.score_maps) == len(set(shape.first_copy))
-    assert len({m.rest for m in fixed.score_maps}) == 3
-    ctrl = Packer(CONTAINER, PackerConfig(method="sdf_turns", order="controllable"))
-    maps = ctrl.propose(empty, [shape]).score_maps
-    assert len(maps) == 4 and all(m.rest == UPRIGHT for m in maps)
+    for order in ("fixed", "controllable"):
+        turns = Packer(CONTAINER, PackerConfig(method="sdf_turns", order=order))
+        maps = turns.propose(empty, [shape]).score_maps
+        assert len(maps) == len(set(shape.first_copy)) and len({m.rest for m in maps}) == 3
+    fallback = Packer(CONTAINER, PackerConfig(method="sdf_poses_fallback", order="controllable",
+                                              yaws=method_yaws("sdf_poses_fallback")))
+    maps = fallback.propose(empty, [shape]).score_maps
+    assert len(maps) == 4 and all(m.rest == UPRIGHT for m in maps)  # it can stand
 
 
 def test_the_cli_packs_and_benches_each_method_at_its_own_yaws(tmp_path: Path) -> None:
