@@ -259,11 +259,10 @@ class Packer:
         cfg = self.config
         found = False
         turning = self._turning
-        stuck_only = turning is not None and turning.only_if_stuck
         planned = False
         scored: set[int] = set()  # first copies (ObjectShape.first_copy) scored so far
         for yaw_index, oriented in enumerate(shape.orientations):  # the upright ones first
-            if not oriented.upright and (turning is None or (stuck_only and found)):
+            if not oriented.upright and (turning is None or (turning.only_if_stuck and found)):
                 break
             if not cfg.plans_at(oriented.yaw):
                 continue

@@ -102,10 +102,10 @@ def test_nothing_fits_gives_no_candidates(container, make_box):
     proposal = _packer(container, "dblf").propose(full, [make_box(3, 2, 0.03, yaws=2)])
     assert proposal.chosen is None and proposal.candidates == ()
     assert len(proposal.score_maps) == 2
+    assert all(np.isinf(m.cost).all() for m in proposal.score_maps)
     # a square's quarter turn is a copy of its first yaw: one map
     square = _packer(container, "dblf").propose(full, [make_box(3, 3, 0.03, yaws=2)])
     assert len(square.score_maps) == 1
-    assert all(np.isinf(m.cost).all() for m in proposal.score_maps)
 
 
 # --------------------------------------------------------------------------- buffer orders
